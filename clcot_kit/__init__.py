@@ -1,0 +1,46 @@
+"""clcot-kit: CL-CoTNav rebuilt in miniature, end to end on a CPU.
+
+    import clcot_kit as ck
+    env = ck.ObjectNavEnv(preset="tiny", split="val")
+    obs, info = env.reset(seed=0)
+
+Modules (one concept each): config (presets), layout (data/ files), scene (data model), house
+(procedural houses), geodesic (occupancy grid, distances, paths), physics (pymunk agent), camera
+(RGB-D renderer), world (a scene ready to act in), episodes (records, trajectories), env (the
+gymnasium task), metrics (SR, SPL, SoftSPL), agents (simple policies and rollouts), viz (pictures),
+widgets (episode player, teleop).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from clcot_kit import layout, metrics
+from clcot_kit.config import Preset, get_preset
+from clcot_kit.env import ACTION_NAMES, ObjectNavEnv
+from clcot_kit.episodes import EpisodeRecord, Trajectory, load_episodes, save_episodes
+from clcot_kit.house import generate_house, load_scene, scene_ids
+from clcot_kit.world import World, get_world
+
+ENV_ID = "clcot/ObjectNav-v0"
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="clcot_kit.env:ObjectNavEnv")
+
+__all__ = [
+    "ACTION_NAMES",
+    "ENV_ID",
+    "EpisodeRecord",
+    "ObjectNavEnv",
+    "Preset",
+    "Trajectory",
+    "World",
+    "generate_house",
+    "get_preset",
+    "get_world",
+    "layout",
+    "load_episodes",
+    "load_scene",
+    "metrics",
+    "save_episodes",
+    "scene_ids",
+]

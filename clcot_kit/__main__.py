@@ -1,0 +1,62 @@
+"""Command line: `python -m clcot_kit <stage> --preset P`. Outputs go under runs/<preset>/.
+
+Stages of this release:
+  houses       generate every scene of the preset's splits; JSON per scene and a contact sheet
+  episodes     sample episode sets for the train and val splits
+  random-agent run the random agent on the val episodes; metrics with 95% intervals
+  reproduce    all of the above, in order (what `make reproduce` runs)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from clcot_kit import pipeline
+from clcot_kit.config import PRESETS, get_preset
+
+STAGES = {
+    "houses": pipeline.build_houses,
+    "episodes": pipeline.build_episodes,
+    "random-agent": pipeline.evaluate_random_agent,
+    "reproduce": pipeline.reproduce,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m clcot_kit",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("stage", choices=sorted(STAGES))
+    parser.add_argument(
+        "--preset",
+        default=None,
+        choices=PRESETS,
+        help="preset name (default: $CLCOT_PRESET or small)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of every stage (default 0)")
+    parser.add_argument("--out", default="runs", help="root folder of the outputs (default runs/)")
+    args = parser.parse_args(argv)
+    preset = get_preset(args.preset, seed=args.seed)
+    out = Path(args.out) / preset.name
+    start = time.perf_counter()
+    try:
+        result = STAGES[args.stage](preset, out)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(result, indent=1))
+    print(
+        f"[{args.stage} on preset {preset.name}: {time.perf_counter() - start:.1f} s, "
+        f"outputs in {out}/]"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,250 @@
+"""Configs, one dataclass per component, and the presets `tiny`, `small`, `paper`.
+
+A preset is a set of overrides on the defaults. The defaults are the `small` preset (a laptop run of
+a few minutes); `tiny` exists for CI and notebook tests; `paper` matches the paper's numbers
+where a CPU allows. Every override says why it differs.
+
+Select a preset by name (`get_preset("tiny")`) or through the `CLCOT_PRESET` environment variable
+(`get_preset()`), which is how CI runs the notebooks on `tiny`.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, fields, replace
+
+PRESETS = ("tiny", "small", "paper")
+DEFAULT_PRESET = "small"
+
+
+@dataclass(frozen=True)
+class HouseConfig:
+    """Procedural house generator (clcot_kit.house)."""
+
+    min_rooms: int = 4
+    """Fewest rooms in a house."""
+    max_rooms: int = 7
+    """Most rooms in a house (the paper preset allows 12, as large MP3D houses have)."""
+    min_room_size: float = 2.6
+    """Shortest side of a room, metres. Below ~2.5 m a room cannot hold a bed and a way past it."""
+    max_room_size: float = 6.0
+    """Longest side of a room, metres."""
+    hallway_width: float = 1.4
+    """Width of the connecting hallway, metres (1.2-1.5 m is usual in homes)."""
+    wall_thickness: float = 0.1
+    """Interior and exterior wall thickness, metres."""
+    wall_height: float = 2.5
+    """Ceiling height, metres (typical residential 2.4-2.7 m)."""
+    door_width: float = 0.9
+    """Door opening width, metres. With the agent's 0.36 m diameter this leaves room to turn."""
+    furniture_fill: float = 1.0
+    """Multiplier on the prior's expected object counts per room (0.5 = sparser houses)."""
+    max_placement_tries: int = 40
+    """Attempts to place one object before giving up on it (keeps generation time bounded)."""
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """The embodied agent and its action effects (Habitat's ObjectNav settings, NOTES.md)."""
+
+    radius: float = 0.18
+    """Agent body radius, metres (paper §IV-B)."""
+    height: float = 0.88
+    """Agent height, metres; objects mounted entirely above it are not obstacles."""
+    forward_step: float = 0.25
+    """move_forward distance, metres."""
+    turn_angle: float = 30.0
+    """turn_left / turn_right angle, degrees."""
+    pitch_step: float = 30.0
+    """look_up / look_down angle, degrees."""
+    max_pitch: float = 60.0
+    """Camera pitch is clamped to [-max_pitch, max_pitch] degrees (two look actions either way)."""
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Egocentric RGB-D camera (clcot_kit.camera)."""
+
+    height: int = 128
+    """Image rows. The paper renders 480x640; 128x128 keeps a CPU step well under a millisecond."""
+    width: int = 128
+    """Image columns."""
+    hfov: float = 79.0
+    """Horizontal field of view, degrees (paper §IV-B)."""
+    camera_height: float = 0.88
+    """Camera height above the floor, metres."""
+    min_depth: float = 0.5
+    """Depth is clipped below this, metres (Habitat's MP3D setting)."""
+    max_depth: float = 5.0
+    """Depth is clipped above this, metres."""
+    fog: float = 0.12
+    """Brightness falls as 1 / (1 + fog * distance), so distance reads in the RGB image."""
+
+
+@dataclass(frozen=True)
+class NavConfig:
+    """Occupancy grid and geodesic distances (clcot_kit.geodesic)."""
+
+    cell_size: float = 0.05
+    """Grid cell, metres. The issue asks for <= 5 cm; Habitat's navmesh is finer, 5 cm is enough
+    to resolve 0.9 m doors with a 0.18 m radius."""
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """ObjectNav episode rules (clcot_kit.env)."""
+
+    max_steps: int = 500
+    """Episode length limit, then truncated (paper: 500)."""
+    success_distance: float = 0.2
+    """Stop within this distance of a target instance counts as success (paper: 0.2 m).
+    Measured from the agent's body edge to the instance footprint (see clcot_kit.world)."""
+    min_visible_fraction: float = 0.005
+    """The target counts as visible when its pixels cover at least this fraction of the frame."""
+    success_reward: float = 2.5
+    """Reward bonus on success (Habitat's ObjectNav success_reward)."""
+    slack_reward: float = -0.01
+    """Per-step reward (Habitat's slack_reward)."""
+    min_start_distance: float = 1.0
+    """Sampled episodes start at least this geodesic distance from the goal, metres."""
+    max_start_distance: float = 30.0
+    """...and at most this far."""
+
+
+@dataclass(frozen=True)
+class SplitConfig:
+    """Scene sets (paper Table I: 56 training scenes, 11 validation scenes)."""
+
+    n_train_scenes: int = 14
+    """Training scenes. The paper has 56; small uses a quarter so a laptop run takes minutes."""
+    n_val_scenes: int = 4
+    """Held-out validation scenes (paper: 11)."""
+    subset_sizes: tuple[int, ...] = (7, 10, 14)
+    """Nested training subsets, the analogues of MP3D-HD-35k/50k/70k (paper: 28, 40, 56)."""
+    seed: int = 0
+    """Base seed; scene i of a split is generated from a seed derived from it."""
+    train_episodes_per_scene: int = 20
+    """Episodes sampled per training scene by `python -m clcot_kit episodes`."""
+    val_episodes_per_scene: int = 10
+    """Episodes sampled per validation scene (the MP3D-Val analogue)."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """All component configs of one preset."""
+
+    name: str = DEFAULT_PRESET
+    """Preset name."""
+    seed: int = 0
+    """Seed for every stage that does not take its own."""
+    house: HouseConfig = field(default_factory=HouseConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    nav: NavConfig = field(default_factory=NavConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    splits: SplitConfig = field(default_factory=SplitConfig)
+
+
+def _tiny() -> Preset:
+    base = Preset(name="tiny")
+    return replace(
+        base,
+        # Small houses (3-4 rooms) so CI generates a scene in well under a second.
+        house=replace(base.house, min_rooms=3, max_rooms=4, max_room_size=4.5),
+        # 64x64 frames: enough to see objects, cheap enough for many steps in notebook tests.
+        camera=replace(base.camera, height=64, width=64),
+        # Short episodes: CI only checks that things run and are consistent.
+        task=replace(base.task, max_steps=150),
+        splits=replace(
+            base.splits,
+            n_train_scenes=4,
+            n_val_scenes=2,
+            subset_sizes=(2, 3, 4),
+            train_episodes_per_scene=3,
+            val_episodes_per_scene=3,
+        ),
+    )
+
+
+def _paper() -> Preset:
+    base = Preset(name="paper")
+    return replace(
+        base,
+        # MP3D houses range from a few rooms to large multi-room homes.
+        house=replace(base.house, min_rooms=4, max_rooms=12),
+        # The paper's sensor resolution (h x w).
+        camera=replace(base.camera, height=480, width=640),
+        # The paper's split: 56 training scenes (28 / 40 / 56 subsets) and 11 validation scenes.
+        # Episodes: MP3D-Val has ~200 per scene; 100 keeps a CPU evaluation within minutes.
+        splits=replace(
+            base.splits,
+            n_train_scenes=56,
+            n_val_scenes=11,
+            subset_sizes=(28, 40, 56),
+            train_episodes_per_scene=100,
+            val_episodes_per_scene=100,
+        ),
+    )
+
+
+def get_preset(name: str | None = None, **overrides) -> Preset:
+    """Return a preset by name, or the one named by `CLCOT_PRESET` (default `small`).
+
+    `overrides` replace top-level fields, e.g. `get_preset("tiny", seed=3)`.
+    """
+    name = name or os.environ.get("CLCOT_PRESET", DEFAULT_PRESET)
+    builders = {"tiny": _tiny, "small": lambda: Preset(name="small"), "paper": _paper}
+    if name not in builders:
+        raise ValueError(f"unknown preset {name!r}; allowed values: {', '.join(PRESETS)}")
+    preset = builders[name]()
+    known = {f.name for f in fields(Preset)}
+    unknown = set(overrides) - known
+    if unknown:
+        raise ValueError(f"unknown preset field(s) {sorted(unknown)}; allowed: {sorted(known)}")
+    return validate(replace(preset, **overrides))
+
+
+# (field path, test, what is allowed), checked by `validate`: a bad value fails early, by name.
+_RULES = [
+    ("house.min_rooms", lambda v: v >= 2, ">= 2"),
+    ("house.max_rooms", lambda v: v >= 2, ">= 2"),
+    ("house.min_room_size", lambda v: v > 0, "> 0"),
+    ("house.max_room_size", lambda v: v > 0, "> 0"),
+    ("house.door_width", lambda v: v > 0, "> 0"),
+    ("house.wall_height", lambda v: v > 0, "> 0"),
+    ("agent.radius", lambda v: v > 0, "> 0"),
+    ("agent.forward_step", lambda v: v > 0, "> 0"),
+    ("agent.turn_angle", lambda v: 0 < v < 180, "in (0, 180) degrees"),
+    ("agent.max_pitch", lambda v: 0 <= v < 90, "in [0, 90) degrees"),
+    ("camera.height", lambda v: v >= 8, ">= 8 pixels"),
+    ("camera.width", lambda v: v >= 8, ">= 8 pixels"),
+    ("camera.hfov", lambda v: 0 < v < 180, "in (0, 180) degrees"),
+    ("camera.min_depth", lambda v: v >= 0, ">= 0"),
+    ("nav.cell_size", lambda v: 0 < v <= 0.05, "in (0, 0.05] metres (the issue's <= 5 cm)"),
+    ("task.max_steps", lambda v: v >= 1, ">= 1"),
+    ("task.success_distance", lambda v: v >= 0, ">= 0"),
+    ("splits.n_train_scenes", lambda v: v >= 1, ">= 1"),
+    ("splits.n_val_scenes", lambda v: v >= 1, ">= 1"),
+]
+
+
+def validate(preset: Preset) -> Preset:
+    """Raise ValueError naming the field when a preset value is out of range; return the preset."""
+    for path, ok, allowed in _RULES:
+        section, name = path.split(".")
+        value = getattr(getattr(preset, section), name)
+        if not ok(value):
+            raise ValueError(
+                f"preset {preset.name!r}: {path} = {value!r} is not allowed ({allowed})"
+            )
+    h, c, s = preset.house, preset.camera, preset.splits
+    if h.min_rooms > h.max_rooms:
+        raise ValueError(f"house.min_rooms ({h.min_rooms}) > house.max_rooms ({h.max_rooms})")
+    if c.min_depth >= c.max_depth:
+        raise ValueError(f"camera.min_depth ({c.min_depth}) >= camera.max_depth ({c.max_depth})")
+    if list(s.subset_sizes) != sorted(s.subset_sizes) or max(s.subset_sizes) > s.n_train_scenes:
+        raise ValueError(
+            f"splits.subset_sizes {s.subset_sizes} must ascend and not exceed "
+            f"splits.n_train_scenes ({s.n_train_scenes})"
+        )
+    return preset

@@ -1,0 +1,303 @@
+"""The ObjectNav task as a gymnasium environment, registered as `clcot/ObjectNav-v0`."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from clcot_kit import layout, metrics
+from clcot_kit.camera import Frame, visible_fraction
+from clcot_kit.config import Preset, get_preset, validate
+from clcot_kit.episodes import EpisodeRecord, Trajectory
+from clcot_kit.house import scene_ids
+from clcot_kit.world import World, get_world
+
+STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP, LOOK_DOWN = range(6)
+ACTION_NAMES = ("stop", "move_forward", "turn_left", "turn_right", "look_up", "look_down")
+CATEGORY_SETS = ("all", "seen", "unseen")
+OUTCOME_KEYS = (
+    "success",
+    "spl",
+    "soft_spl",
+    "distance_to_goal",
+    "path_length",
+    "collisions",
+    "steps",
+)
+
+
+class ObjectNavEnv(gym.Env):
+    """Find an object of a given category in a procedural house, from egocentric RGB-D.
+
+    ## Description
+    The agent starts at a random pose in a house (clcot_kit.house) and must stop next to any
+    instance of the target category (paper §III-A). Episodes are sampled from the scenes of one
+    split (`train` or `val`, or an explicit list) or replayed from a record with
+    `reset(options={"episode": record})`.
+
+    ## Action Space
+    `Discrete(6)` in Habitat's order: 0 stop, 1 move_forward (0.25 m), 2 turn_left (30°),
+    3 turn_right (30°), 4 look_up (30°), 5 look_down (30°). Pitch is clamped to ±60°. A blocked
+    move advances to contact and no further (no sliding, as Habitat's MP3D config) and counts a
+    collision.
+
+    ## Observation
+    `Dict` with `rgb` (H, W, 3) uint8, `depth` (H, W, 1) float32 metres clipped to [0.5, 5.0],
+    `gps` (2,) float32 metres relative to the start pose (x forward, y left, Habitat-style),
+    `compass` (1,) float32 heading relative to the start in radians, `objectgoal` (1,) int64
+    category id (data/categories.csv).
+
+    ## Rewards
+    As Habitat's ObjectNav: the decrease in geodesic distance to the goal each step, plus
+    `slack_reward` per step, plus `success_reward` on success.
+
+    ## Termination
+    Terminated when the agent calls stop; truncated after `max_steps` steps (500, or the preset's).
+    Success: stop called, the target visible (its pixels >= `min_visible_fraction` of the frame) and
+    the agent's body edge within `success_distance` (0.2 m) of an instance's footprint (see
+    clcot_kit.world for how this relates to Habitat's 0.1 m to view points). `info` carries
+    `distance_to_goal`, `success`, `spl`, `soft_spl`, `collisions`, `path_length`, `steps`.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
+
+    def __init__(
+        self,
+        preset: str | Preset | None = None,
+        split: str = "train",
+        categories: str | tuple[str, ...] = "all",
+        scenes: list[str] | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        self.preset = validate(preset) if isinstance(preset, Preset) else get_preset(preset)
+        self.scene_pool = list(scenes) if scenes is not None else self._split_scenes(split)
+        self.allowed_categories = _category_set(categories)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r}; allowed: None, 'rgb_array'")
+        self.render_mode = render_mode
+        cam, task = self.preset.camera, self.preset.task
+        self.max_steps = task.max_steps
+        self.action_space = spaces.Discrete(6)
+        self.observation_space = spaces.Dict(
+            {
+                "rgb": spaces.Box(0, 255, (cam.height, cam.width, 3), np.uint8),
+                "depth": spaces.Box(
+                    cam.min_depth, cam.max_depth, (cam.height, cam.width, 1), np.float32
+                ),
+                # houses are tens of metres across; a finite bound keeps env checkers quiet
+                "gps": spaces.Box(-1000.0, 1000.0, (2,), np.float32),
+                "compass": spaces.Box(-np.pi, np.pi, (1,), np.float32),
+                "objectgoal": spaces.Box(0, len(layout.CATEGORIES) - 1, (1,), np.int64),
+            }
+        )
+        self.world: World | None = None
+        self.episode: EpisodeRecord | None = None
+
+    def _split_scenes(self, split: str) -> list[str]:
+        ids = scene_ids(self.preset.splits)
+        if split not in ids:
+            raise ValueError(f"unknown split {split!r}; allowed values: {sorted(ids)}")
+        return ids[split]
+
+    # ---- gymnasium API ----------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        episode = options.get("episode")
+        if episode is None:
+            episode = self._sample_episode()
+        elif isinstance(episode, dict):
+            episode = EpisodeRecord.from_dict(episode, where="options['episode']")
+        self._start(self._check_episode(episode))
+        return self._observation(), self._info()
+
+    def step(self, action):
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
+        action = int(action)
+        if not 0 <= action < 6:
+            raise ValueError(f"action {action} is not valid; allowed values 0-5: {ACTION_NAMES}")
+        before = self.distance_to_goal
+        collided = self._apply(action)
+        self.steps += 1
+        self.collisions += int(collided)
+        # render into the env's own buffer: a steady loop allocates nothing (obs are copies)
+        self.frame = self.world.camera.render_into(self.frame, *self.pose)
+        self.distance_to_goal = self.world.distance_to_goal(self.target, *self.pose[:2])
+        if action == STOP:
+            self.called_stop = True
+            self.succeeded = self._success_now()
+        info = self._info(collided)
+        self._record(action, info)
+        terminated = self.called_stop
+        truncated = not terminated and self.steps >= self.max_steps
+        task = self.preset.task
+        reward = (before - self.distance_to_goal) + task.slack_reward
+        reward += task.success_reward if self.succeeded else 0.0
+        return self._observation(), float(reward), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self.world is None:
+            return None
+        from clcot_kit.viz import topdown_array  # matplotlib-free, but only needed here
+
+        path = np.array([p[:2] for p in self.trajectory.poses])
+        return topdown_array(
+            self.world.scene,
+            agent_pose=self.pose,
+            path=path,
+            shortest_path=self.shortest_path,
+            target=self.target,
+        )
+
+    # ---- episode state ----------------------------------------------------------------------
+    def _sample_episode(self) -> EpisodeRecord:
+        order = self.np_random.permutation(len(self.scene_pool))
+        for i in order:
+            world = get_world(self.scene_pool[i], self.preset)
+            cats = world.reachable_categories(self.allowed_categories)
+            if cats:
+                category = cats[int(self.np_random.integers(len(cats)))]
+                return world.sample_episode(category, self.np_random)
+        raise ValueError(
+            f"no scene among {self.scene_pool} has a reachable target "
+            f"from {self.allowed_categories}"
+        )
+
+    def _check_episode(self, episode: EpisodeRecord) -> EpisodeRecord:
+        if episode.preset != self.preset.name:
+            raise ValueError(
+                f"episode {episode.episode_id}: field 'preset' is {episode.preset!r} but this env "
+                f"runs preset {self.preset.name!r} (houses differ between presets)"
+            )
+        layout.category_id(episode.object_category)  # raises naming the allowed categories
+        # load_scene raises naming the valid ids when the scene does not exist in this preset
+        world = get_world(episode.scene_id, self.preset)
+        if not world.targets(episode.object_category):
+            raise ValueError(
+                f"episode {episode.episode_id}: scene {episode.scene_id} has no "
+                f"{episode.object_category}; present: {world.scene.categories_present()}"
+            )
+        x, y = episode.start_position
+        if not world.physics.is_free(x, y):
+            raise ValueError(
+                f"episode {episode.episode_id}: field 'start_position' {episode.start_position} "
+                "is inside a wall or an object"
+            )
+        if not math.isfinite(world.distance_to_goal(episode.object_category, x, y)):
+            raise ValueError(
+                f"episode {episode.episode_id}: field 'start_position' {episode.start_position} "
+                f"is not on the navigable floor of {episode.scene_id} or cannot reach the target"
+            )
+        self.world = world
+        return episode
+
+    def _start(self, episode: EpisodeRecord) -> None:
+        self.episode = episode
+        self.target = episode.object_category
+        x, y = episode.start_position
+        self.pose = (float(x), float(y), float(episode.start_heading), 0.0)
+        self.steps = self.collisions = 0
+        self.path_length = 0.0
+        self.called_stop = self.succeeded = False
+        self.frame: Frame = self.world.camera.render(*self.pose)  # the buffer steps render into
+        self.distance_to_goal = self.world.distance_to_goal(self.target, x, y)
+        self.start_distance = self.distance_to_goal
+        self._shortest_path = None  # computed on first use: it costs more than a reset
+        self.trajectory = Trajectory(episode=episode, poses=[self.pose])
+        self.trajectory.distances.append(self.distance_to_goal)
+
+    @property
+    def shortest_path(self) -> np.ndarray:
+        """(N, 2) world points of the shortest path from the episode's start to the goal."""
+        if self._shortest_path is None:
+            x, y = self.episode.start_position
+            field_ = self.world.goal_field(self.target)
+            self._shortest_path = self.world.navgrid.shortest_path(field_, x, y)
+        return self._shortest_path
+
+    def _apply(self, action: int) -> bool:
+        """Change the pose by one action; return whether a move was blocked."""
+        x, y, heading, pitch = self.pose
+        agent = self.preset.agent
+        turn, tilt = math.radians(agent.turn_angle), math.radians(agent.pitch_step)
+        collided = False
+        if action == MOVE_FORWARD:
+            nx, ny, collided = self.world.physics.move(x, y, heading, agent.forward_step)
+            self.path_length += math.hypot(nx - x, ny - y)
+            x, y = nx, ny
+        elif action in (TURN_LEFT, TURN_RIGHT):
+            heading = _wrap(heading + (turn if action == TURN_LEFT else -turn))
+        elif action in (LOOK_UP, LOOK_DOWN):
+            limit = math.radians(agent.max_pitch)
+            pitch = float(np.clip(pitch + (tilt if action == LOOK_UP else -tilt), -limit, limit))
+        self.pose = (x, y, heading, pitch)
+        return collided
+
+    def _success_now(self) -> bool:
+        task = self.preset.task
+        edge = self.world.edge_distance(self.target, *self.pose[:2])
+        ids = [b.box_id + 1 for b in self.world.targets(self.target)]
+        seen = visible_fraction(self.frame, ids) >= task.min_visible_fraction
+        return metrics.success(True, edge, seen, task.success_distance)
+
+    def _record(self, action: int, info: dict) -> None:
+        self.trajectory.actions.append(action)
+        self.trajectory.poses.append(self.pose)
+        self.trajectory.distances.append(self.distance_to_goal)
+        self.trajectory.outcome = {k: info[k] for k in OUTCOME_KEYS}
+
+    # ---- observation and info ---------------------------------------------------------------
+    def _observation(self) -> dict:
+        x, y, heading, _ = self.pose
+        x0, y0 = self.episode.start_position
+        h0 = self.episode.start_heading
+        dx, dy = x - x0, y - y0
+        # Habitat's GPS is in the start frame: forward along the start heading, then left.
+        forward = dx * math.cos(h0) + dy * math.sin(h0)
+        left = -dx * math.sin(h0) + dy * math.cos(h0)
+        return {
+            "rgb": self.frame.rgb.copy(),
+            "depth": self.frame.depth[..., None].copy(),
+            "gps": np.array([forward, left], np.float32),
+            "compass": np.array([_wrap(heading - h0)], np.float32),
+            "objectgoal": np.array([layout.category_id(self.target)], np.int64),
+        }
+
+    def _info(self, collided: bool = False) -> dict:
+        d0, dT, L = self.start_distance, self.distance_to_goal, self.path_length
+        return {
+            "distance_to_goal": dT,
+            "success": self.succeeded,
+            "spl": metrics.spl(self.succeeded, d0, L),
+            "soft_spl": metrics.soft_spl(d0, dT, L),
+            "collisions": self.collisions,
+            "collided": collided,
+            "path_length": L,
+            "steps": self.steps,
+            "episode_id": self.episode.episode_id,
+            "object_category": self.target,
+        }
+
+
+def _wrap(angle: float) -> float:
+    """Wrap an angle to [-pi, pi)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _category_set(categories: str | tuple[str, ...]) -> tuple[str, ...]:
+    if isinstance(categories, str):
+        sets = {
+            "all": tuple(layout.CATEGORIES),
+            "seen": layout.SEEN_CATEGORIES,
+            "unseen": layout.UNSEEN_CATEGORIES,
+        }
+        if categories not in sets:
+            raise ValueError(f"categories {categories!r}; allowed: {CATEGORY_SETS} or a tuple")
+        return sets[categories]
+    for c in categories:
+        layout.category_id(c)
+    return tuple(categories)

@@ -1,0 +1,121 @@
+"""The stages behind `python -m clcot_kit` and `make reproduce`, each writing under runs/<preset>/.
+
+Every stage is a function `(preset, out) -> dict` (the dict is a short summary, also saved as JSON),
+deterministic in the preset and its seed.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from clcot_kit import metrics
+from clcot_kit.agents import RandomAgent, outcome_records, run_episodes
+from clcot_kit.config import Preset
+from clcot_kit.env import ObjectNavEnv
+from clcot_kit.episodes import load_episodes, save_episodes, write_text_atomic
+from clcot_kit.house import load_scene, scene_ids
+from clcot_kit.world import sample_episodes
+
+
+def build_houses(preset: Preset, out: Path) -> dict:
+    """Generate every scene of the preset; save each as JSON and all of them on one sheet."""
+    ids = scene_ids(preset.splits)
+    all_ids = ids["train"] + ids["val"]
+    start = time.perf_counter()
+    scenes = [load_scene(s, preset) for s in tqdm(all_ids, desc="houses")]
+    seconds = time.perf_counter() - start
+    for scene in scenes:
+        write_text_atomic(out / "houses" / f"{scene.scene_id}.json", scene.to_json())
+    _save_contact_sheet(scenes, ids, out / "houses" / "houses.png")
+    summary = {
+        "scenes": len(scenes),
+        "train": len(ids["train"]),
+        "val": len(ids["val"]),
+        "rooms_mean": round(sum(len(s.rooms) for s in scenes) / len(scenes), 2),
+        "objects_mean": round(sum(len(s.objects) for s in scenes) / len(scenes), 2),
+        "seconds_per_house": round(seconds / len(scenes), 4),
+    }
+    _save_summary(out / "houses" / "summary.json", summary)
+    return summary
+
+
+def build_episodes(preset: Preset, out: Path) -> dict:
+    """Sample the train and val episode sets (JSON Lines)."""
+    ids, sp = scene_ids(preset.splits), preset.splits
+    sets = {
+        "train": sample_episodes(
+            preset, ids["train"], sp.train_episodes_per_scene, preset.seed, prefix="train_"
+        ),
+        "val": sample_episodes(
+            preset, ids["val"], sp.val_episodes_per_scene, preset.seed, prefix="val_"
+        ),
+    }
+    for name, records in sets.items():
+        save_episodes(out / "episodes" / f"{name}.jsonl", records)
+    summary = {name: len(records) for name, records in sets.items()}
+    _save_summary(out / "episodes" / "summary.json", summary)
+    return summary
+
+
+def evaluate_random_agent(preset: Preset, out: Path) -> dict:
+    """The random agent on the val episodes: SR, SPL, SoftSPL with bootstrap 95% intervals."""
+    path = out / "episodes" / "val.jsonl"
+    if not path.exists():
+        build_episodes(preset, out)
+    episodes = load_episodes(path)
+    env = ObjectNavEnv(preset=preset, split="val")
+    trajectories = run_episodes(env, RandomAgent(seed=preset.seed), episodes)
+    records = outcome_records(trajectories)
+    summary = metrics.summarize(records, seed=preset.seed)
+    table = metrics.format_table(summary)
+    write_text_atomic(out / "sim" / "random_agent.md", table + "\n")
+    result = {"episodes": len(records), "table": table}
+    _save_summary(out / "sim" / "random_agent.json", {"records": records, **result})
+    print(table)
+    return {"episodes": len(records)}
+
+
+def reproduce(preset: Preset, out: Path) -> dict:
+    """Every stage of this release, in order."""
+    return {
+        "houses": build_houses(preset, out),
+        "episodes": build_episodes(preset, out),
+        "random_agent": evaluate_random_agent(preset, out),
+    }
+
+
+def _save_summary(path: Path, summary: dict) -> None:
+    write_text_atomic(path, json.dumps(summary, indent=1, default=str) + "\n")
+
+
+def _save_contact_sheet(scenes, ids: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from clcot_kit.viz import plot_topdown
+
+    cols = min(6, len(scenes))
+    rows = -(-len(scenes) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
+    val = set(ids["val"])
+    for ax, scene in zip(axes.flat, scenes, strict=False):
+        plot_topdown(scene, ax=ax, show_labels=False)
+        ax.set_title(
+            f"{scene.scene_id} ({'val' if scene.scene_id in val else 'train'})", fontsize=8
+        )
+        ax.set_xticks([])
+        ax.set_yticks([])
+    for ax in list(axes.flat)[len(scenes) :]:
+        ax.axis("off")
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    tmp.replace(path)

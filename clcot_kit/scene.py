@@ -1,0 +1,200 @@
+"""The scene data model: a house as rooms, doors and axis-aligned boxes.
+
+Everything solid in a house (wall pieces and furniture) is one `Box`: an axis-aligned footprint
+`[x0, x1] x [y0, y1]` in metres with a vertical extent `[z0, z1]`. One shape for everything keeps
+physics (pymunk polygons), the camera (ray-box slabs) and the occupancy grid (rasterised
+footprints) consistent with each other by construction.
+
+Coordinates: x to the east, y to the north, z up, metres; the house occupies
+`[0, width] x [0, depth]`. A heading of 0 looks along +x; headings grow counter-clockwise.
+
+A `Scene` serialises to canonical JSON (`to_json`), so "same seed gives the same house" can be
+checked byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+# Box.kind values. Walls are full-height; objects carry an ObjectNav category.
+WALL = "wall"
+OBJECT = "object"
+
+
+@dataclass(frozen=True)
+class Room:
+    room_id: int
+    """Index of the room in `Scene.rooms`."""
+    room_type: str
+    """A room type name from `data/rooms.json` (bedroom, kitchen, ...)."""
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    """Interior rectangle in metres (inside the walls)."""
+    floor_color: tuple[int, int, int] = (150, 150, 150)
+    """Floor colour of this room type (data/rooms.json), RGB 0-255."""
+    wall_color: tuple[int, int, int] = (200, 200, 200)
+    """Colour of the wall faces seen from inside this room, RGB 0-255."""
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return (0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1))
+
+    @property
+    def area(self) -> float:
+        return (self.x1 - self.x0) * (self.y1 - self.y0)
+
+
+@dataclass(frozen=True)
+class Door:
+    room_a: int
+    room_b: int
+    """The two rooms the door joins (room ids)."""
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    """The opening as an axis-aligned segment on the shared wall (one of the extents is zero)."""
+
+
+@dataclass(frozen=True)
+class Box:
+    box_id: int
+    """Index in `Scene.boxes`. Instance ids in rendered maps are `box_id + 1` (0 = no object)."""
+    kind: str
+    """`wall` or `object`."""
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    """Footprint in metres, x0 < x1 and y0 < y1."""
+    z0: float
+    z1: float
+    """Vertical extent in metres, 0 <= z0 < z1."""
+    color: tuple[int, int, int]
+    """Side colour, RGB 0-255."""
+    top_color: tuple[int, int, int]
+    """Colour of the top and bottom faces (a second tone makes categories easier to tell apart)."""
+    category: str = ""
+    """ObjectNav category name for objects, empty for walls."""
+    category_id: int = -1
+    """Habitat category id for objects (data/categories.json), -1 for walls."""
+    room_id: int = -1
+    """Room the object stands in, -1 for walls."""
+    placement: str = ""
+    """How the object was placed: `wall`, `center` or `corner` (empty for walls)."""
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return (0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1))
+
+    def distance_to(self, x: float, y: float) -> float:
+        """Euclidean distance from a point to the footprint (0 inside)."""
+        dx = max(self.x0 - x, 0.0, x - self.x1)
+        dy = max(self.y0 - y, 0.0, y - self.y1)
+        return float(np.hypot(dx, dy))
+
+
+@dataclass
+class Scene:
+    scene_id: str
+    """Stable id, `house_000`, `house_001`, ..."""
+    seed: int
+    """Seed the generator used; regenerating with it gives the same bytes."""
+    width: float
+    depth: float
+    """Extent of the house along x and y, metres."""
+    wall_height: float
+    """Ceiling height, metres."""
+    rooms: list[Room]
+    doors: list[Door]
+    boxes: list[Box]
+    """Walls first, then objects; `boxes[i].box_id == i`."""
+    meta: dict = field(default_factory=dict)
+    """Free-form generator information (config used, counts)."""
+
+    # ---- views --------------------------------------------------------------------------
+    @property
+    def objects(self) -> list[Box]:
+        return [b for b in self.boxes if b.kind == OBJECT]
+
+    def instances_of(self, category: str) -> list[Box]:
+        return [b for b in self.boxes if b.kind == OBJECT and b.category == category]
+
+    def categories_present(self) -> list[str]:
+        return sorted({b.category for b in self.objects})
+
+    def room_at(self, x: float, y: float) -> int:
+        """Room id containing the point, or -1 (inside a wall or outside)."""
+        for r in self.rooms:
+            if r.x0 <= x <= r.x1 and r.y0 <= y <= r.y1:
+                return r.room_id
+        return -1
+
+    def box_array(self) -> np.ndarray:
+        """(N, 6) float64 array of x0, y0, x1, y1, z0, z1 for every box."""
+        return np.array([[b.x0, b.y0, b.x1, b.y1, b.z0, b.z1] for b in self.boxes], float)
+
+    # ---- serialisation ------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["schema_version"] = SCHEMA_VERSION
+        return d
+
+    def to_json(self) -> str:
+        """Canonical JSON (sorted keys, rounded floats): equal scenes give equal bytes."""
+        return json.dumps(_rounded(self.to_dict()), sort_keys=True, separators=(",", ":"))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Scene:
+        version = d.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise ValueError(
+                f"scene {d.get('scene_id', '?')}: schema_version {version!r} is not supported "
+                f"(this kit reads version {SCHEMA_VERSION})"
+            )
+        boxes = [
+            Box(**{**b, "color": tuple(b["color"]), "top_color": tuple(b["top_color"])})
+            for b in d["boxes"]
+        ]
+        return cls(
+            scene_id=d["scene_id"],
+            seed=d["seed"],
+            width=d["width"],
+            depth=d["depth"],
+            wall_height=d["wall_height"],
+            rooms=[
+                Room(
+                    **{
+                        **r,
+                        "floor_color": tuple(r["floor_color"]),
+                        "wall_color": tuple(r["wall_color"]),
+                    }
+                )
+                for r in d["rooms"]
+            ],
+            doors=[Door(**r) for r in d["doors"]],
+            boxes=boxes,
+            meta=d.get("meta", {}),
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> Scene:
+        return cls.from_dict(json.loads(text))
+
+
+def _rounded(value):
+    """Round floats to 6 decimals (micrometres) so JSON bytes do not depend on float noise."""
+    if isinstance(value, float):
+        return round(value, 6)
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_rounded(v) for v in value]
+    return value

@@ -1,0 +1,50 @@
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from clcot_kit.config import PRESETS, get_preset
+
+
+def test_presets_differ_only_where_documented():
+    tiny, small, paper = (get_preset(n) for n in PRESETS)
+    assert (paper.camera.height, paper.camera.width) == (480, 640)
+    assert paper.splits.n_train_scenes == 56 and paper.splits.n_val_scenes == 11
+    assert paper.splits.subset_sizes == (28, 40, 56)
+    assert paper.house.max_rooms == 12 and paper.house.min_rooms == 4
+    assert small.agent == tiny.agent == paper.agent  # the embodiment is the paper's everywhere
+    assert small.agent.radius == 0.18 and small.agent.forward_step == 0.25
+    assert small.camera.hfov == 79.0 and small.task.max_steps == 500
+
+
+def test_env_variable_selects_preset(monkeypatch):
+    monkeypatch.setenv("CLCOT_PRESET", "tiny")
+    assert get_preset().name == "tiny"
+
+
+def test_unknown_preset_names_allowed_values():
+    with pytest.raises(ValueError, match="allowed values: tiny, small, paper"):
+        get_preset("huge")
+
+
+@pytest.mark.parametrize(
+    "section, field, value, message",
+    [
+        ("camera", "height", -4, "camera.height"),
+        ("agent", "radius", 0.0, "agent.radius"),
+        ("house", "min_room_size", -1.0, "house.min_room_size"),
+        ("nav", "cell_size", 0.1, "nav.cell_size"),
+        ("camera", "min_depth", 6.0, "camera.min_depth"),
+    ],
+)
+def test_bad_values_are_named(section, field, value, message):
+    base = get_preset("tiny")
+    bad = replace(getattr(base, section), **{field: value})
+    with pytest.raises(ValueError, match=message):
+        get_preset("tiny", **{section: bad})
+
+
+def test_unknown_override_is_named():
+    with pytest.raises(ValueError, match="unknown preset field"):
+        get_preset("tiny", colour="red")

@@ -1,0 +1,201 @@
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import clcot_kit as ck
+from clcot_kit.env import LOOK_DOWN, LOOK_UP, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+
+TINY = ck.get_preset("tiny")
+
+
+@pytest.fixture(scope="module")
+def env():
+    return ck.ObjectNavEnv(preset=TINY, split="val")
+
+
+def test_registered_and_passes_env_checker():
+    made = gym.make(ck.ENV_ID, preset="tiny", split="val")
+    check_env(made.unwrapped, skip_render_check=True)
+    obs, info = made.reset(seed=0)
+    assert set(obs) == {"rgb", "depth", "gps", "compass", "objectgoal"}
+    assert obs["rgb"].shape == (64, 64, 3) and obs["rgb"].dtype == np.uint8
+    assert obs["depth"].dtype == np.float32
+    assert 0.5 <= obs["depth"].min() and obs["depth"].max() <= 5.0
+    for key in ("distance_to_goal", "success", "spl", "soft_spl", "collisions", "path_length"):
+        assert key in info
+
+
+def test_same_seed_same_rollout(env):
+    def rollout(seed):
+        obs, _ = env.reset(seed=seed)
+        frames = [obs["rgb"].copy()]
+        rng = np.random.default_rng(seed)
+        for _ in range(40):
+            obs, *_ = env.step(int(rng.integers(1, 6)))
+            frames.append(obs["rgb"].copy())
+        return np.stack(frames), env.episode
+
+    a, ep_a = rollout(3)
+    b, ep_b = rollout(3)
+    assert ep_a == ep_b and np.array_equal(a, b)
+    c, ep_c = rollout(4)
+    assert ep_c != ep_a
+
+
+def _open_pose(env, rng):
+    """A pose with 1 m of free space ahead, found with the physics itself."""
+    world = env.world
+    for _ in range(500):
+        x, y = world.navgrid.sample_navigable(rng, 1)[0]
+        h = float(rng.uniform(-math.pi, math.pi))
+        nx, ny, hit = world.physics.move(x, y, h, 1.0)
+        if not hit:
+            return float(x), float(y), h
+    raise AssertionError("no open pose found")
+
+
+def test_action_semantics(env):
+    env.reset(seed=1)
+    x, y, h = _open_pose(env, np.random.default_rng(0))
+    env.pose = (x, y, h, 0.0)
+    env.step(MOVE_FORWARD)
+    nx, ny, nh, npitch = env.pose
+    assert math.hypot(nx - x, ny - y) == pytest.approx(0.25, abs=1e-6)
+    assert math.atan2(ny - y, nx - x) == pytest.approx(h, abs=1e-6) and nh == h
+    env.step(TURN_LEFT)
+    assert math.remainder(env.pose[2] - h - math.radians(30), 2 * math.pi) == pytest.approx(0)
+    env.step(TURN_RIGHT)
+    env.step(TURN_RIGHT)
+    assert math.remainder(env.pose[2] - h + math.radians(30), 2 * math.pi) == pytest.approx(0)
+    before = env.pose
+    env.step(LOOK_UP)
+    assert env.pose[:3] == before[:3] and env.pose[3] == pytest.approx(math.radians(30))
+    for _ in range(4):
+        env.step(LOOK_DOWN)
+    assert env.pose[:3] == before[:3] and env.pose[3] == pytest.approx(math.radians(-60))
+
+
+def _obstacles(scene, agent):
+    return [b for b in scene.boxes if b.kind == "wall" or b.z0 < agent.height]
+
+
+def test_collision_fuzz_20k_actions_20_scenes():
+    preset = ck.get_preset("tiny", splits=replace(TINY.splits, n_train_scenes=20))
+    env = ck.ObjectNavEnv(preset=preset, split="train")
+    rng = np.random.default_rng(0)
+    radius, steps = preset.agent.radius, 0
+    for scene_id in ck.scene_ids(preset.splits)["train"]:
+        world = ck.get_world(scene_id, preset)
+        category = world.reachable_categories()[0]
+        env.reset(options={"episode": world.sample_episode(category, rng)})
+        obstacles = _obstacles(world.scene, preset.agent)
+        for _ in range(1000):
+            # mostly forward moves, so the agent pushes into walls and furniture often
+            action = int(rng.choice([1, 1, 1, 2, 3, 4, 5]))
+            _, _, _, truncated, info = env.step(action)
+            x, y, h, p = env.pose
+            assert all(math.isfinite(v) for v in env.pose)
+            assert math.isfinite(info["distance_to_goal"])
+            assert min(b.distance_to(x, y) for b in obstacles) >= radius - 1e-6
+            steps += 1
+            if truncated:
+                env.reset(options={"episode": env.episode})
+    assert steps >= 20_000
+
+
+def test_replay_of_a_record_is_exact(env):
+    env.reset(seed=5)
+    record = env.episode
+    actions = [1, 1, 2, 1, 3, 1, 1, 4, 5, 1]
+    first = [env.step(a)[0]["depth"] for a in actions]
+    env.reset(seed=99)  # a different episode in between
+    obs, _ = env.reset(options={"episode": record.to_dict()})
+    assert tuple(obs["gps"]) == (0.0, 0.0)
+    second = [env.step(a)[0]["depth"] for a in actions]
+    assert all(np.array_equal(a, b) for a, b in zip(first, second, strict=True))
+
+
+def _goal_pose(world, category):
+    reach = world.preset.agent.radius + world.preset.task.success_distance
+    mask = world.navgrid.goal_mask(world.scene, category, reach)
+    rows, cols = np.nonzero(mask)
+    for r, c in zip(rows, cols, strict=True):
+        x, y = world.navgrid.cell_to_world(r, c)
+        if world.physics.is_free(x, y) and world.edge_distance(category, x, y) <= 0.15:
+            box = min(world.targets(category), key=lambda b: b.distance_to(x, y))
+            bx = min(max(x, box.x0), box.x1)
+            by = min(max(y, box.y0), box.y1)
+            return x, y, math.atan2(by - y, bx - x)
+    raise AssertionError("no goal pose")
+
+
+def test_success_needs_stop_near_and_visible(env):
+    env.reset(seed=2)
+    world, target = env.world, env.target
+    x, y, facing = _goal_pose(world, target)
+    env.pose = (x, y, facing, math.radians(-30))  # look a little down: low objects are in view
+    _, reward, terminated, _, info = env.step(STOP)
+    assert terminated and info["success"] and info["distance_to_goal"] < 0.1
+    assert reward > 2.0
+    env.reset(options={"episode": env.episode})
+    env.pose = (x, y, facing + math.pi, 0.0)  # near but facing away: not visible
+    _, _, terminated, _, info = env.step(STOP)
+    assert terminated and not info["success"]
+
+
+def test_reward_tracks_distance(env):
+    env.reset(seed=7)
+    total, d0 = 0.0, env.distance_to_goal
+    for a in [1, 1, 2, 1, 1, 3, 1]:
+        _, r, *_ = env.step(a)
+        total += r
+    expected = d0 - env.distance_to_goal + 7 * TINY.task.slack_reward
+    assert total == pytest.approx(expected, abs=1e-9)
+
+
+def test_truncates_at_max_steps():
+    preset = ck.get_preset("tiny", task=replace(TINY.task, max_steps=5))
+    env = ck.ObjectNavEnv(preset=preset, split="val")
+    env.reset(seed=0)
+    flags = [env.step(TURN_LEFT)[3] for _ in range(5)]
+    assert flags == [False] * 4 + [True]
+
+
+def test_render_rgb_array():
+    env = ck.ObjectNavEnv(preset=TINY, split="val", render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(MOVE_FORWARD)
+    image = env.render()
+    assert image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"object_category": "dragon"}, "dragon"),
+        ({"scene_id": "house_999"}, "house_999"),
+        ({"preset": "paper"}, "preset"),
+        ({"start_position": (-50.0, -50.0)}, "start_position"),
+    ],
+)
+def test_bad_episodes_are_named(env, change, message):
+    env.reset(seed=0)
+    bad = replace(env.episode, **change)
+    with pytest.raises(ValueError, match=message):
+        env.reset(options={"episode": bad})
+
+
+def test_bad_arguments_are_named(env):
+    with pytest.raises(ValueError, match="unknown split"):
+        ck.ObjectNavEnv(preset=TINY, split="test")
+    with pytest.raises(ValueError, match="categories"):
+        ck.ObjectNavEnv(preset=TINY, categories="some")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="allowed values 0-5"):
+        env.step(6)
