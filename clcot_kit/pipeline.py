@@ -37,10 +37,9 @@ def build_houses(preset: Preset, out: Path) -> dict:
         "val": len(ids["val"]),
         "rooms_mean": round(sum(len(s.rooms) for s in scenes) / len(scenes), 2),
         "objects_mean": round(sum(len(s.objects) for s in scenes) / len(scenes), 2),
-        "seconds_per_house": round(seconds / len(scenes), 4),
     }
-    _save_summary(out / "houses" / "summary.json", summary)
-    return summary
+    _save_summary(out / "houses" / "summary.json", summary)  # no timings: files stay deterministic
+    return {**summary, "seconds_per_house": round(seconds / len(scenes), 4)}
 
 
 def build_episodes(preset: Preset, out: Path) -> dict:
@@ -71,7 +70,8 @@ def evaluate_random_agent(preset: Preset, out: Path) -> dict:
     trajectories = run_episodes(env, RandomAgent(seed=preset.seed), episodes)
     records = outcome_records(trajectories)
     summary = metrics.summarize(records, seed=preset.seed)
-    table = metrics.format_table(summary)
+    per_category = metrics.by_category(records, seed=preset.seed)
+    table = metrics.format_table(summary) + "\n\n" + metrics.format_table(per_category, "target")
     write_text_atomic(out / "sim" / "random_agent.md", table + "\n")
     result = {"episodes": len(records), "table": table}
     _save_summary(out / "sim" / "random_agent.json", {"records": records, **result})

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -277,3 +279,10 @@ def test_render_into_rejects_a_frame_of_the_wrong_shape():
     wrong = camera(make_scene(), h=32, w=32).new_frame()
     with pytest.raises(ValueError, match=r"frame.rgb .*new_frame"):
         cam.render_into(wrong, 1.0, 2.0, 0.0)
+
+
+def test_import_does_not_load_numba():
+    # numba costs ~0.4 s to import; the kernels import it lazily on the first render
+    code = "import sys, clcot_kit.camera; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -214,12 +213,11 @@ def test_sample_navigable_is_seeded_and_on_navigable_cells(empty):
     assert all(grid.navigable[grid.world_to_cell(x, y)] for x, y in a)
 
 
-def test_distance_field_is_fast_on_a_20m_house():
+def test_distance_field_on_a_20m_house():
+    # Timing lives in benchmarks/sim_throughput.py; here only the 400x400 behaviour.
     scene = _scene(20.0, 20.0, [_room(0, 0.1, 0.1, 19.9, 19.9)], [_wall(9.95, 0.1, 10.05, 15.0)])
     grid = NavGrid.from_scene(scene, NAV, AGENT)
     assert grid.shape == (400, 400)
     _point_field(grid, 1.0, 1.0)  # builds the graph once
-    start = time.perf_counter()
     field = _point_field(grid, 18.0, 1.0)
-    assert time.perf_counter() - start < 0.5  # ~35 ms measured; generous for a busy CI machine
     assert math.isfinite(grid.distance_at(field, 1.0, 1.0))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -44,11 +43,10 @@ def test_room_counts_within_config():
         assert len(counts) > 1  # the count varies with the seed
 
 
-def test_twelve_rooms_generate_in_under_a_second_or_so():
+def test_twelve_rooms_generate():
+    # Generation time is measured in benchmarks/sim_throughput.py, not asserted here.
     cfg = replace(PAPER.house, min_rooms=12, max_rooms=12)
-    start = time.perf_counter()
     scene = generate_house("house_010", 3, cfg)
-    assert time.perf_counter() - start < 2.0  # ~0.15 s measured; generous for a busy machine
     assert len(scene.rooms) == 12 and scene.meta["counts"]["rooms"] == 12
 
 
