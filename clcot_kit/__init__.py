@@ -4,12 +4,12 @@
     env = ck.ObjectNavEnv(preset="tiny", split="val")
     obs, info = env.reset(seed=0)
 
-Modules (one concept each): config (presets), layout (data/ files), scene (data model), house,
-floorplan, furnish (procedural houses), geodesic (occupancy grid, distances, paths), physics
-(pymunk agent), camera, camera_kernels (RGB-D renderer), world (a scene ready to act in), episodes
-(records, trajectories), env (the gymnasium task), metrics (SR, SPL, SoftSPL), agents (simple
-policies and rollouts), viz, raster (pictures), widgets (episode player, teleop), pipeline (the
-stages of `python -m clcot_kit`).
+Modules (one concept each): config (presets), layout (data/ files), scene (data model);
+house, floorplan, furnish (procedural houses); geodesic, gridgeom (occupancy grid, distances,
+paths); physics (pymunk agent); camera, camera_kernels (RGB-D renderer); world (a scene ready to
+act in); episodes (records, trajectories); env (the gymnasium task); metrics (SR, SPL, SoftSPL);
+agents (simple policies and rollouts); viz, raster (pictures); widgets (episode player, teleop);
+pipeline (the stages of `python -m clcot_kit`).
 """
 
 from __future__ import annotations

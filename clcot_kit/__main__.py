@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from clcot_kit import pipeline
@@ -39,11 +40,18 @@ def main(argv: list[str] | None = None) -> int:
         choices=PRESETS,
         help="preset name (default: $CLCOT_PRESET or small)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of every stage (default 0)")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of every stage: houses, episodes, agents (default 0; outputs of another seed go "
+        "to runs/<preset>-seed<N>/)",
+    )
     parser.add_argument("--out", default="runs", help="root folder of the outputs (default runs/)")
     args = parser.parse_args(argv)
-    preset = get_preset(args.preset, seed=args.seed)
-    out = Path(args.out) / preset.name
+    base = get_preset(args.preset)
+    preset = get_preset(base.name, seed=args.seed, splits=replace(base.splits, seed=args.seed))
+    out = Path(args.out) / (preset.name if args.seed == 0 else f"{preset.name}-seed{args.seed}")
     start = time.perf_counter()
     try:
         result = STAGES[args.stage](preset, out)

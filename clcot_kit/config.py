@@ -205,16 +205,12 @@ def get_preset(name: str | None = None, **overrides) -> Preset:
 
 
 # (field path, test, what is allowed), checked by `validate`: a bad value fails early, by name.
+# House rules live beside the generator (clcot_kit.house.check_house_config), which validate calls.
 _RULES = [
-    ("house.min_rooms", lambda v: v >= 2, ">= 2"),
-    ("house.max_rooms", lambda v: v >= 2, ">= 2"),
-    ("house.min_room_size", lambda v: v > 0, "> 0"),
-    ("house.max_room_size", lambda v: v > 0, "> 0"),
-    ("house.door_width", lambda v: v > 0, "> 0"),
-    ("house.wall_height", lambda v: v > 0, "> 0"),
     ("agent.radius", lambda v: v > 0, "> 0"),
     ("agent.forward_step", lambda v: v > 0, "> 0"),
     ("agent.turn_angle", lambda v: 0 < v < 180, "in (0, 180) degrees"),
+    ("agent.pitch_step", lambda v: 0 < v < 90, "in (0, 90) degrees"),
     ("agent.max_pitch", lambda v: 0 <= v < 90, "in [0, 90) degrees"),
     ("camera.height", lambda v: v >= 8, ">= 8 pixels"),
     ("camera.width", lambda v: v >= 8, ">= 8 pixels"),
@@ -222,7 +218,9 @@ _RULES = [
     ("camera.min_depth", lambda v: v >= 0, ">= 0"),
     ("nav.cell_size", lambda v: 0 < v <= 0.05, "in (0, 0.05] metres (the issue's <= 5 cm)"),
     ("task.max_steps", lambda v: v >= 1, ">= 1"),
-    ("task.success_distance", lambda v: v >= 0, ">= 0"),
+    ("task.success_distance", lambda v: v > 0, "> 0"),
+    ("task.min_visible_fraction", lambda v: 0 <= v <= 1, "in [0, 1]"),
+    ("task.min_start_distance", lambda v: v >= 0, ">= 0"),
     ("splits.n_train_scenes", lambda v: v >= 1, ">= 1"),
     ("splits.n_val_scenes", lambda v: v >= 1, ">= 1"),
 ]
@@ -237,9 +235,15 @@ def validate(preset: Preset) -> Preset:
             raise ValueError(
                 f"preset {preset.name!r}: {path} = {value!r} is not allowed ({allowed})"
             )
-    h, c, s = preset.house, preset.camera, preset.splits
-    if h.min_rooms > h.max_rooms:
-        raise ValueError(f"house.min_rooms ({h.min_rooms}) > house.max_rooms ({h.max_rooms})")
+    from clcot_kit.house import check_house_config  # house imports config: import here
+
+    check_house_config(preset.house)
+    c, s, t = preset.camera, preset.splits, preset.task
+    if t.min_start_distance > t.max_start_distance:
+        raise ValueError(
+            f"task.min_start_distance ({t.min_start_distance}) > "
+            f"task.max_start_distance ({t.max_start_distance})"
+        )
     if c.min_depth >= c.max_depth:
         raise ValueError(f"camera.min_depth ({c.min_depth}) >= camera.max_depth ({c.max_depth})")
     if list(s.subset_sizes) != sorted(s.subset_sizes) or max(s.subset_sizes) > s.n_train_scenes:

@@ -46,8 +46,9 @@ class ObjectNavEnv(gym.Env):
 
     ## Observation
     `Dict` with `rgb` (H, W, 3) uint8, `depth` (H, W, 1) float32 metres clipped to [0.5, 5.0],
-    `gps` (2,) float32 metres relative to the start pose (x forward, y left, Habitat-style),
-    `compass` (1,) float32 heading relative to the start in radians, `objectgoal` (1,) int64
+    `gps` (2,) float32 metres relative to the start pose (forward, right: Habitat's
+    EpisodicGPSSensor), `compass` (1,) float32 heading relative to the start in radians
+    (counter-clockwise positive, as Habitat's), `objectgoal` (1,) int64
     category id (data/categories.csv).
 
     ## Rewards
@@ -111,12 +112,21 @@ class ObjectNavEnv(gym.Env):
             episode = self._sample_episode()
         elif isinstance(episode, dict):
             episode = EpisodeRecord.from_dict(episode, where="options['episode']")
+        elif not isinstance(episode, EpisodeRecord):
+            raise ValueError(
+                f"options['episode'] must be an EpisodeRecord or a dict, got "
+                f"{type(episode).__name__} (load files with clcot_kit.load_episodes)"
+            )
         self._start(self._check_episode(episode))
         return self._observation(), self._info()
 
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
+        if self.over:
+            raise RuntimeError(
+                "the episode is over (stop was called or steps ran out); call reset()"
+            )
         action = int(action)
         if not 0 <= action < 6:
             raise ValueError(f"action {action} is not valid; allowed values 0-5: {ACTION_NAMES}")
@@ -134,6 +144,7 @@ class ObjectNavEnv(gym.Env):
         self._record(action, info)
         terminated = self.called_stop
         truncated = not terminated and self.steps >= self.max_steps
+        self.over = terminated or truncated
         task = self.preset.task
         reward = (before - self.distance_to_goal) + task.slack_reward
         reward += task.success_reward if self.succeeded else 0.0
@@ -151,6 +162,7 @@ class ObjectNavEnv(gym.Env):
             path=path,
             shortest_path=self.shortest_path,
             target=self.target,
+            agent_radius=self.preset.agent.radius,
         )
 
     # ---- episode state ----------------------------------------------------------------------
@@ -187,10 +199,19 @@ class ObjectNavEnv(gym.Env):
                 f"episode {episode.episode_id}: field 'start_position' {episode.start_position} "
                 "is inside a wall or an object"
             )
-        if not math.isfinite(world.distance_to_goal(episode.object_category, x, y)):
+        d0 = world.distance_to_goal(episode.object_category, x, y)
+        if not math.isfinite(d0) or d0 <= 0.0:
             raise ValueError(
                 f"episode {episode.episode_id}: field 'start_position' {episode.start_position} "
-                f"is not on the navigable floor of {episode.scene_id} or cannot reach the target"
+                f"is not on the navigable floor of {episode.scene_id}, cannot reach the target, "
+                f"or already stands at it (distance {d0:.3f} m)"
+            )
+        if abs(d0 - episode.geodesic_distance) > 0.01:
+            # the record was made in a different house: same preset name, other contents or seed
+            raise ValueError(
+                f"episode {episode.episode_id}: field 'geodesic_distance' is "
+                f"{episode.geodesic_distance:.3f} m but this house gives {d0:.3f} m; was it "
+                "recorded with another preset seed or config?"
             )
         self.world = world
         return episode
@@ -202,7 +223,7 @@ class ObjectNavEnv(gym.Env):
         self.pose = (float(x), float(y), float(episode.start_heading), 0.0)
         self.steps = self.collisions = 0
         self.path_length = 0.0
-        self.called_stop = self.succeeded = False
+        self.called_stop = self.succeeded = self.over = False
         self.frame: Frame = self.world.camera.render(*self.pose)  # the buffer steps render into
         self.distance_to_goal = self.world.distance_to_goal(self.target, x, y)
         self.start_distance = self.distance_to_goal
@@ -238,11 +259,16 @@ class ObjectNavEnv(gym.Env):
         return collided
 
     def _success_now(self) -> bool:
-        task = self.preset.task
-        edge = self.world.edge_distance(self.target, *self.pose[:2])
-        ids = [b.box_id + 1 for b in self.world.targets(self.target)]
-        seen = visible_fraction(self.frame, ids) >= task.min_visible_fraction
-        return metrics.success(True, edge, seen, task.success_distance)
+        """Near *and* visible for the same instance: being near one bed through a wall while seeing
+        another across the room is not a success."""
+        task, radius = self.preset.task, self.preset.agent.radius
+        x, y = self.pose[:2]
+        for box in self.world.targets(self.target):
+            seen = visible_fraction(self.frame, [box.box_id + 1]) >= task.min_visible_fraction
+            edge = box.distance_to(x, y) - radius
+            if metrics.success(True, edge, seen, task.success_distance):
+                return True
+        return False
 
     def _record(self, action: int, info: dict) -> None:
         self.trajectory.actions.append(action)
@@ -256,13 +282,13 @@ class ObjectNavEnv(gym.Env):
         x0, y0 = self.episode.start_position
         h0 = self.episode.start_heading
         dx, dy = x - x0, y - y0
-        # Habitat's GPS is in the start frame: forward along the start heading, then left.
+        # Habitat's EpisodicGPSSensor is in the start frame, [-z, x] in its axes: (forward, right).
         forward = dx * math.cos(h0) + dy * math.sin(h0)
-        left = -dx * math.sin(h0) + dy * math.cos(h0)
+        right = dx * math.sin(h0) - dy * math.cos(h0)
         return {
             "rgb": self.frame.rgb.copy(),
             "depth": self.frame.depth[..., None].copy(),
-            "gps": np.array([forward, left], np.float32),
+            "gps": np.array([forward, right], np.float32),
             "compass": np.array([_wrap(heading - h0)], np.float32),
             "objectgoal": np.array([layout.category_id(self.target)], np.int64),
         }

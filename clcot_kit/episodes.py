@@ -117,11 +117,20 @@ class Trajectory:
     def from_dict(cls, d: object, where: str = "trajectory") -> Trajectory:
         if not isinstance(d, dict) or "episode" not in d:
             raise ValueError(f"{where}: a trajectory must be a JSON object with an 'episode' field")
-        actions = d.get("actions", [])
-        bad = [a for a in actions if not (isinstance(a, int) and 0 <= a <= 5)]
+        actions = _list_field(d, "actions", where)
+        bad = [a for a in actions if not (type(a) is int and 0 <= a <= 5)]
         if bad:
             raise ValueError(f"{where}: field 'actions' has {bad[:3]}; allowed values are 0-5")
-        poses = [tuple(float(v) for v in p) for p in d.get("poses", [])]
+        poses = _list_field(d, "poses", where)
+        for i, p in enumerate(poses):
+            if not (isinstance(p, list | tuple) and len(p) == 4 and all(map(_is_finite, p))):
+                raise ValueError(
+                    f"{where}: field 'poses' entry {i} is {p!r}; expected [x, y, heading, pitch]"
+                )
+        poses = [tuple(float(v) for v in p) for p in poses]
+        distances = _list_field(d, "distances", where)
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in distances):
+            raise ValueError(f"{where}: field 'distances' must hold numbers")
         if poses and len(poses) != len(actions) + 1:
             raise ValueError(
                 f"{where}: field 'poses' has {len(poses)} entries; expected len(actions) + 1 = "
@@ -132,7 +141,7 @@ class Trajectory:
             agent=str(d.get("agent", "")),
             actions=list(actions),
             poses=poses,
-            distances=[float(v) for v in d.get("distances", [])],
+            distances=[float(v) for v in distances],
             outcome=dict(d.get("outcome", {})),
         )
 
@@ -195,6 +204,13 @@ def _read_json(path: str | Path) -> object:
         raise ValueError(
             f"{path}:{err.lineno}: not valid JSON ({err.msg} at column {err.colno})"
         ) from None
+
+
+def _list_field(d: dict, name: str, where: str) -> list:
+    value = d.get(name, [])
+    if not isinstance(value, list):
+        raise ValueError(f"{where}: field '{name}' must be a list, got {type(value).__name__}")
+    return value
 
 
 def _is_finite(v: object) -> bool:

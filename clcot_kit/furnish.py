@@ -11,7 +11,8 @@ or in the centre, as its category allows, and a candidate position is rejected i
 - leaves a gap the agent only just squeezes through (`SQUEEZE`): the physics would let the
   agent in, but the navigation grid might have no cell there;
 - breaks the room's floor, checked on a small `NavGrid` of the room: one connected navigable
-  region, every door reachable, every object approachable (within `REACH`).
+  region, every door reachable, every object approachable (a navigable cell within `REACH`
+  with a clear line to it: `NavGrid.view_cells`).
 
 An object that finds no place in `max_placement_tries` tries is left out.
 """
@@ -68,8 +69,9 @@ def furnish(
 
 
 def approachable(grid: NavGrid, box: Box) -> bool:
-    """True if some navigable cell of `grid` lies within REACH of the box's footprint."""
-    return bool(grid.near_rects([_rect(box)], REACH).any())
+    """True if the box has a view point on `grid` (`NavGrid.view_cells`): a navigable cell
+    within REACH of its footprint with a clear line to it, not one behind a wall."""
+    return bool(grid.view_cells(_rect(box), REACH).any())
 
 
 @dataclass
@@ -93,7 +95,7 @@ class _RoomState:
 
     def accepts(self, box: Box) -> bool:
         """Keep the room's floor connected, every door usable and every object approachable."""
-        if box.z0 >= AGENT.height:  # not an obstacle: only needs to be approachable itself
+        if not box.is_obstacle(AGENT.height):  # the floor is unchanged: only check the box
             return approachable(self.grid, box)
         grid = self.grid_with(self.objects + [box])
         if grid.components()[1] != 1:
@@ -158,8 +160,6 @@ def _place(rng: np.random.Generator, state: _RoomState, category: str, cfg: Hous
             continue
         if any(_overlaps(rect, k) for k in state.keepouts):
             continue
-        if cat.z0 < AGENT.height and _squeezes(rect, state):
-            continue
         box = Box(
             0,
             OBJECT,
@@ -173,6 +173,8 @@ def _place(rng: np.random.Generator, state: _RoomState, category: str, cfg: Hous
             room_id=state.room.room_id,
             placement=placement,
         )
+        if box.is_obstacle(AGENT.height) and _squeezes(rect, state):
+            continue
         if state.accepts(box):
             state.objects.append(box)
             return True
@@ -186,7 +188,7 @@ def _squeezes(rect: Rect, state: _RoomState) -> bool:
     r = state.room
     gaps = [rect[0] - r.x0, r.x1 - rect[2], rect[1] - r.y0, r.y1 - rect[3]]
     for b in state.objects:
-        if b.z0 < AGENT.height:
+        if b.is_obstacle(AGENT.height):
             dx = max(b.x0 - rect[2], rect[0] - b.x1, 0.0)
             dy = max(b.y0 - rect[3], rect[1] - b.y1, 0.0)
             gaps.append(math.hypot(dx, dy))

@@ -4,7 +4,7 @@ ObjectNav measures progress by *geodesic* distance, the length of the shortest w
 and furniture, not the straight line. We compute it on a grid of `nav.cell_size` cells (5 cm):
 
 1. **Occupied** cells: every cell a wall footprint, or the footprint of an object that reaches
-   below the agent's height (`z0 < agent.height`), overlaps. Pictures and towels hung above the
+   below the agent's height (`Box.is_obstacle`), overlaps. Pictures and towels hung above the
    agent are boxes the camera sees but not obstacles. Rasterising by *overlap* never lets a thin
    wall slip between cell centres.
 2. **Navigable** cells: inside the house (centre in a room or a door opening) and with the
@@ -20,6 +20,10 @@ and furniture, not the straight line. We compute it on a grid of `nav.cell_size`
    only if the cells its straight segment passes through are navigable too, so paths never cut
    a blocked corner. The graph is built once per grid (tens of ms); each distance field is one
    multi-source Dijkstra run from the goal cells.
+4. **Goal view points** (`goal_mask`): navigable cells within `reach` of a target instance that
+   *see* it: the straight segment from the cell centre to the instance's nearest point crosses
+   no other obstacle. Distance alone is not enough: a body pressed against the far side of a
+   0.1 m wall is only ~0.29 m from an object standing on this side.
 
 Coordinates: cell (row, col) covers x in `origin_x + col * cell ... + cell` and y likewise with
 `row`: rows index y (row 0 is the south edge), columns index x.
@@ -41,9 +45,18 @@ from scipy.sparse.csgraph import dijkstra
 
 from clcot_kit import layout
 from clcot_kit.config import AgentConfig, NavConfig
-from clcot_kit.scene import WALL, Box, Door, Room, Scene
+from clcot_kit.gridgeom import (
+    Rect,
+    centre_span,
+    centres,
+    check_reach,
+    overlap_span,
+    rect_distance,
+    segments_cross_boxes,
+)
+from clcot_kit.scene import Box, Door, Room, Scene
 
-Rect = tuple[float, float, float, float]  # x0, y0, x1, y1 in metres
+__all__ = ["NavGrid", "Rect", "door_passage", "segments_cross_boxes"]
 
 
 def _moves() -> list[tuple[int, int, float, tuple[tuple[int, int], ...]]]:
@@ -84,8 +97,9 @@ class NavGrid:
     """Occupancy grid of one scene, with navigable cells, goal masks and geodesic distances.
 
     Attributes: `cell` (m), `shape` (H, W), `origin` (world x, y of the corner of cell (0, 0)),
-    `occupied`, `inside`, `navigable` ((H, W) bool) and `clearance` ((H, W) metres from a cell
-    centre to the nearest obstacle footprint, exact up to radius + one cell, inf beyond).
+    `occupied`, `inside`, `navigable` ((H, W) bool), `clearance` ((H, W) metres from a cell
+    centre to the nearest obstacle footprint, exact up to radius + one cell, inf beyond) and
+    `obstacles` ((N, 4) x0, y0, x1, y1 of the obstacle footprints).
     Build one with `NavGrid.from_scene`.
     """
 
@@ -97,6 +111,7 @@ class NavGrid:
         origin: tuple[float, float],
         cell: float,
         radius: float,
+        obstacles: np.ndarray | None = None,
     ):
         self.cell = float(cell)
         self.origin = (float(origin[0]), float(origin[1]))
@@ -106,6 +121,8 @@ class NavGrid:
         self.shape = occupied.shape
         self.radius = float(radius)
         self.navigable = inside & (clearance > self.radius)  # (H, W) bool
+        # (N, 4) x0, y0, x1, y1 of every obstacle footprint, for lines of sight to goals
+        self.obstacles = np.zeros((0, 4)) if obstacles is None else np.asarray(obstacles, float)
         self._graph: tuple[csr_matrix, np.ndarray] | None = None
         self._fields: dict[bytes, np.ndarray] = {}
 
@@ -139,22 +156,22 @@ class NavGrid:
         origin = (x0, y0)
         occupied, inside_mask = np.zeros(shape, bool), np.zeros(shape, bool)
         clearance = np.full(shape, np.inf)
-        xs = x0 + (np.arange(shape[1]) + 0.5) * cell  # (W,) column centres
-        ys = y0 + (np.arange(shape[0]) + 0.5) * cell  # (H,) row centres
+        xs, ys = centres(origin, cell, shape)
         near = agent.radius + cell  # beyond this the exact distance does not matter
-        for b in boxes:
-            if b.kind == WALL or b.z0 < agent.height:
-                rows, cols = _overlap_span(b.x0, b.y0, b.x1, b.y1, origin, cell, shape)
-                occupied[rows, cols] = True
-                rows, cols = _overlap_span(
-                    b.x0 - near, b.y0 - near, b.x1 + near, b.y1 + near, origin, cell, shape
-                )
-                dist = _rect_distance((b.x0, b.y0, b.x1, b.y1), xs[cols], ys[rows])
-                np.minimum(clearance[rows, cols], dist, out=clearance[rows, cols])
+        obstacles = [b for b in boxes if b.is_obstacle(agent.height)]
+        for b in obstacles:
+            rows, cols = overlap_span(b.x0, b.y0, b.x1, b.y1, origin, cell, shape)
+            occupied[rows, cols] = True
+            rows, cols = overlap_span(
+                b.x0 - near, b.y0 - near, b.x1 + near, b.y1 + near, origin, cell, shape
+            )
+            dist = rect_distance((b.x0, b.y0, b.x1, b.y1), xs[cols], ys[rows])
+            np.minimum(clearance[rows, cols], dist, out=clearance[rows, cols])
         for rect in inside:
-            rows, cols = _centre_span(*rect, origin, cell, shape)
+            rows, cols = centre_span(*rect, origin, cell, shape)
             inside_mask[rows, cols] = True
-        return cls(occupied, clearance, inside_mask, origin, cell, agent.radius)
+        rects = np.array([[b.x0, b.y0, b.x1, b.y1] for b in obstacles], float).reshape(-1, 4)
+        return cls(occupied, clearance, inside_mask, origin, cell, agent.radius, rects)
 
     # ---- coordinates ----------------------------------------------------------------------------
     def world_to_cell(self, x: float, y: float) -> tuple[int, int]:
@@ -170,32 +187,53 @@ class NavGrid:
 
     def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
         """x of every column centre (W,) and y of every row centre (H,)."""
-        xs = self.origin[0] + (np.arange(self.shape[1]) + 0.5) * self.cell
-        ys = self.origin[1] + (np.arange(self.shape[0]) + 0.5) * self.cell
-        return xs, ys
+        return centres(self.origin, self.cell, self.shape)
 
     # ---- goals and distances --------------------------------------------------------------------
     def goal_mask(self, scene: Scene, category: str, reach: float) -> np.ndarray:
-        """(H, W) bool: navigable cells whose centre is within `reach` m of an instance footprint.
+        """(H, W) bool: the view points of a category, the union of `view_cells` over its
+        instances: navigable cells within `reach` m of an instance footprint that see it.
 
         `reach` is the caller's (agent radius + success distance). Empty if the category has no
         instance in the scene or none can be approached."""
         layout.category_id(category)  # ValueError listing the allowed names
-        if not (math.isfinite(reach) and reach >= 0):
-            raise ValueError(f"reach must be a finite distance >= 0 m, got {reach!r}")
-        return self.near_rects(
-            [(b.x0, b.y0, b.x1, b.y1) for b in scene.instances_of(category)], reach
-        )
+        check_reach(reach)
+        mask = np.zeros(self.shape, bool)
+        for b in scene.instances_of(category):
+            mask |= self.view_cells((b.x0, b.y0, b.x1, b.y1), reach)
+        return mask
+
+    def view_cells(self, rect: Rect, reach: float) -> np.ndarray:
+        """(H, W) bool: navigable cells within `reach` of the rectangle from whose centre the
+        straight segment to the rectangle's nearest point passes through no other obstacle
+        footprint (a wall, or furniture the agent cannot pass under)."""
+        x0, y0, x1, y1 = rect
+        grown = (x0 - check_reach(reach), y0 - reach, x1 + reach, y1 + reach)
+        rows, cols = overlap_span(*grown, self.origin, self.cell, self.shape)
+        xs, ys = self.cell_centres()
+        xs, ys = xs[cols], ys[rows]  # (w,), (h,) centres of the window
+        window = (rect_distance(rect, xs, ys) <= reach) & self.navigable[rows, cols]  # (h, w)
+        r, c = np.nonzero(window)  # a few hundred candidates
+        starts = np.stack([xs[c], ys[r]], axis=1)  # (n, 2)
+        ends = np.stack([np.clip(xs[c], x0, x1), np.clip(ys[r], y0, y1)], axis=1)  # nearest
+        box = self.obstacles  # (N, 4); only boxes meeting the grown rectangle can cut a segment
+        meets = np.all((box[:, :2] < grown[2:]) & (box[:, 2:] > grown[:2]), axis=1)
+        # the instance itself can never hide its own nearest point; leave it out all the same
+        meets &= ~np.all(box == np.asarray(rect, float), axis=1)
+        window[r, c] = ~segments_cross_boxes(starts, ends, box[meets])
+        mask = np.zeros(self.shape, bool)
+        mask[rows, cols] = window
+        return mask
 
     def near_rects(self, rects: Iterable[Rect], reach: float) -> np.ndarray:
         """(H, W) bool: navigable cells whose centre is within `reach` of any rectangle."""
         mask = np.zeros(self.shape, bool)
         xs, ys = self.cell_centres()
         for x0, y0, x1, y1 in rects:
-            rows, cols = _overlap_span(
+            rows, cols = overlap_span(
                 x0 - reach, y0 - reach, x1 + reach, y1 + reach, self.origin, self.cell, self.shape
             )
-            mask[rows, cols] |= _rect_distance((x0, y0, x1, y1), xs[cols], ys[rows]) <= reach
+            mask[rows, cols] |= rect_distance((x0, y0, x1, y1), xs[cols], ys[rows]) <= reach
         return mask & self.navigable
 
     def distance_field(self, mask: np.ndarray) -> np.ndarray:
@@ -352,7 +390,7 @@ class NavGrid:
         labels, count = self.components()
         problems = [] if count == 1 else [f"navigable floor splits into {count} components"]
         for room in scene.rooms:
-            rows, cols = _centre_span(
+            rows, cols = centre_span(
                 room.x0, room.y0, room.x1, room.y1, self.origin, self.cell, self.shape
             )
             if not self.navigable[rows, cols].any():
@@ -362,36 +400,3 @@ class NavGrid:
     def room_connectivity_ok(self, scene: Scene) -> bool:
         """True when every room has navigable cells and they all form one component."""
         return not self.connectivity_problems(scene)
-
-
-# ---- rasterising --------------------------------------------------------------------------------
-def _rect_distance(rect: Rect, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """(h, w) Euclidean distance from the points (ys[i], xs[j]) to a rectangle (0 inside)."""
-    x0, y0, x1, y1 = rect
-    dx = np.maximum(np.maximum(x0 - xs, xs - x1), 0.0)  # (w,)
-    dy = np.maximum(np.maximum(y0 - ys, ys - y1), 0.0)  # (h,)
-    return np.sqrt(dy[:, None] ** 2 + dx[None, :] ** 2)
-
-
-def _overlap_span(x0, y0, x1, y1, origin, cell, shape) -> tuple[slice, slice]:
-    """Row and column slices of the cells a rectangle overlaps (touching an edge is not overlap)."""
-    eps = 1e-6  # a face exactly on a cell border must not claim the next cell
-    c0 = math.floor((x0 - origin[0]) / cell + eps)
-    c1 = math.ceil((x1 - origin[0]) / cell - eps)
-    r0 = math.floor((y0 - origin[1]) / cell + eps)
-    r1 = math.ceil((y1 - origin[1]) / cell - eps)
-    return _clip(r0, r1, shape[0]), _clip(c0, c1, shape[1])
-
-
-def _centre_span(x0, y0, x1, y1, origin, cell, shape) -> tuple[slice, slice]:
-    """Row and column slices of the cells whose centre lies inside a rectangle."""
-    c0 = math.ceil((x0 - origin[0]) / cell - 0.5)
-    c1 = math.floor((x1 - origin[0]) / cell - 0.5) + 1
-    r0 = math.ceil((y0 - origin[1]) / cell - 0.5)
-    r1 = math.floor((y1 - origin[1]) / cell - 0.5) + 1
-    return _clip(r0, r1, shape[0]), _clip(c0, c1, shape[1])
-
-
-def _clip(a: int, b: int, n: int) -> slice:
-    a, b = min(max(a, 0), n), min(max(b, 0), n)
-    return slice(a, max(a, b))

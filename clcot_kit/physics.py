@@ -8,10 +8,11 @@ pymunk's `collision_slop` allows when bodies are pushed into each other (NOTES.m
 
 The world, seen from above
 --------------------------
-- Every wall box and every object box that starts below the agent's height (`z0 < height`) is a
-  static `pymunk.Poly` rectangle. Objects mounted higher (pictures, wall cabinets) are not
-  obstacles: the agent passes under them. The occupancy grid (clcot_kit.geodesic) uses the same
-  rule, so what the planner thinks is free is what the body can reach.
+- Every wall box and every object box that starts below the agent's height (`z0 < height`,
+  `Box.is_obstacle`) is a static `pymunk.Poly` rectangle. Objects mounted higher (pictures,
+  wall cabinets) are not obstacles: the agent passes under them. The occupancy grid
+  (clcot_kit.geodesic) uses the same rule, so what the planner thinks is free is what the body
+  can reach.
 - The agent is a circle of `AgentConfig.radius`.
 
 A move
@@ -40,7 +41,7 @@ import math
 import pymunk
 
 from clcot_kit.config import AgentConfig
-from clcot_kit.scene import WALL, Box, Scene
+from clcot_kit.scene import Box, Scene
 
 CONTACT_MARGIN = 1e-3
 """A blocked move stops this far (metres, along the path) before contact."""
@@ -51,8 +52,9 @@ _QUERY = pymunk.ShapeFilter(mask=_OBSTACLE)  # queries see obstacles, never the 
 
 
 def is_obstacle(box: Box, agent: AgentConfig) -> bool:
-    """Walls always block; an object blocks unless it is mounted above the agent's height."""
-    return box.kind == WALL or box.z0 < agent.height
+    """Walls always block; an object blocks unless it is mounted above the agent's height
+    (`Box.is_obstacle`, the one place the rule is written)."""
+    return box.is_obstacle(agent.height)
 
 
 class AgentPhysics:

@@ -31,14 +31,14 @@ class Room:
     room_id: int
     """Index of the room in `Scene.rooms`."""
     room_type: str
-    """A room type name from `data/rooms.json` (bedroom, kitchen, ...)."""
+    """A room type name from `data/rooms.csv` (bedroom, kitchen, ...)."""
     x0: float
     y0: float
     x1: float
     y1: float
     """Interior rectangle in metres (inside the walls)."""
     floor_color: tuple[int, int, int] = (150, 150, 150)
-    """Floor colour of this room type (data/rooms.json), RGB 0-255."""
+    """Floor colour of this room type (data/rooms.csv), RGB 0-255."""
     wall_color: tuple[int, int, int] = (200, 200, 200)
     """Colour of the wall faces seen from inside this room, RGB 0-255."""
 
@@ -84,7 +84,7 @@ class Box:
     category: str = ""
     """ObjectNav category name for objects, empty for walls."""
     category_id: int = -1
-    """Habitat category id for objects (data/categories.json), -1 for walls."""
+    """Habitat category id for objects (data/categories.csv), -1 for walls."""
     room_id: int = -1
     """Room the object stands in, -1 for walls."""
     placement: str = ""
@@ -93,6 +93,12 @@ class Box:
     @property
     def center(self) -> tuple[float, float]:
         return (0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1))
+
+    def is_obstacle(self, agent_height: float) -> bool:
+        """True if the box blocks the agent's body: walls always do, and an object does unless
+        it is mounted at or above the agent's height (a picture, a towel on a hook), which the
+        agent passes under. Physics, the occupancy grid and the furniture checks all use this."""
+        return self.kind == WALL or self.z0 < agent_height
 
     def distance_to(self, x: float, y: float) -> float:
         """Euclidean distance from a point to the footprint (0 inside)."""

@@ -92,7 +92,8 @@ class World:
                 x, y
             ):
                 return EpisodeRecord(
-                    episode_id=episode_id or f"{self.scene.scene_id}_{category}",
+                    # the default id names the start, so episodes sampled by env.reset differ
+                    episode_id=episode_id or f"{self.scene.scene_id}_{category}_{x:.2f}_{y:.2f}",
                     preset=self.preset.name,
                     scene_id=self.scene.scene_id,
                     object_category=category,

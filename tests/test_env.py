@@ -82,7 +82,7 @@ def test_action_semantics(env):
 
 
 def _obstacles(scene, agent):
-    return [b for b in scene.boxes if b.kind == "wall" or b.z0 < agent.height]
+    return [b for b in scene.boxes if b.is_obstacle(agent.height)]
 
 
 def test_collision_fuzz_20k_actions_20_scenes():
@@ -182,6 +182,7 @@ def test_render_rgb_array():
         ({"scene_id": "house_999"}, "house_999"),
         ({"preset": "paper"}, "preset"),
         ({"start_position": (-50.0, -50.0)}, "start_position"),
+        ({"geodesic_distance": 99.0}, "geodesic_distance"),  # recorded in another house
     ],
 )
 def test_bad_episodes_are_named(env, change, message):
@@ -189,6 +190,34 @@ def test_bad_episodes_are_named(env, change, message):
     bad = replace(env.episode, **change)
     with pytest.raises(ValueError, match=message):
         env.reset(options={"episode": bad})
+
+
+def test_gps_and_compass_follow_habitat(env):
+    """Habitat's GPS is (forward, right) in the start frame; its compass is counter-clockwise."""
+    env.reset(seed=1)
+    x, y, h = _open_pose(env, np.random.default_rng(3))
+    start = replace(env.episode, start_position=(x, y), start_heading=h)
+    d0 = env.world.distance_to_goal(env.target, x, y)
+    env.reset(options={"episode": replace(start, geodesic_distance=d0)})
+    obs, *_ = env.step(MOVE_FORWARD)
+    assert obs["gps"] == pytest.approx([0.25, 0.0], abs=1e-5) and obs["compass"][0] == 0.0
+    for _ in range(3):
+        obs, *_ = env.step(TURN_LEFT)  # now facing the start's left
+    assert obs["compass"][0] == pytest.approx(math.pi / 2, abs=1e-5)
+    x1, y1 = env.pose[:2]
+    _, _, blocked = env.world.physics.move(x1, y1, env.pose[2], 0.25)
+    if not blocked:
+        obs, *_ = env.step(MOVE_FORWARD)
+        assert obs["gps"] == pytest.approx([0.25, -0.25], abs=1e-5)  # left is negative right
+
+
+def test_step_after_the_end_raises(env):
+    env.reset(seed=0)
+    env.step(STOP)
+    with pytest.raises(RuntimeError, match="episode is over"):
+        env.step(MOVE_FORWARD)
+    env.reset(seed=0)  # a reset starts a new episode
+    env.step(MOVE_FORWARD)
 
 
 def test_bad_arguments_are_named(env):
@@ -199,3 +228,5 @@ def test_bad_arguments_are_named(env):
     env.reset(seed=0)
     with pytest.raises(ValueError, match="allowed values 0-5"):
         env.step(6)
+    with pytest.raises(ValueError, match="must be an EpisodeRecord or a dict"):
+        env.reset(options={"episode": "runs/tiny/episodes/val.jsonl"})

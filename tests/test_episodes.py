@@ -66,3 +66,19 @@ def test_trajectory_rejects_bad_actions_and_pose_count():
 def test_atomic_write_leaves_no_temp_files(tmp_path):
     save_episodes(tmp_path / "a.jsonl", [RECORD])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.jsonl"]
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"poses": [1, 2]}, "poses"),
+        ({"poses": [[0, 0, 0], [0, 0, 0, 0]]}, "poses"),
+        ({"distances": ["x"]}, "distances"),
+        ({"actions": [True]}, "actions"),
+        ({"actions": "11"}, "actions"),
+    ],
+)
+def test_malformed_trajectory_fields_are_named(change, field):
+    d = Trajectory(episode=RECORD, actions=[1], poses=[(0, 0, 0, 0)] * 2).to_dict()
+    with pytest.raises(ValueError, match=f"field '{field}'"):
+        Trajectory.from_dict({**d, **change}, where="t.json")

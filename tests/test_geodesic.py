@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from clcot_kit.config import AgentConfig, NavConfig
-from clcot_kit.geodesic import NavGrid
+from clcot_kit.geodesic import NavGrid, segments_cross_boxes
 from clcot_kit.scene import OBJECT, WALL, Box, Door, Room, Scene
 
 AGENT, NAV = AgentConfig(), NavConfig()
@@ -195,6 +195,56 @@ def test_goal_mask_and_its_errors():
         grid.goal_mask(scene, "sofa", -1.0)
     with pytest.raises(ValueError, match="mask shape"):
         grid.distance_field(mask[:, 1:])
+
+
+def test_goal_view_points_do_not_leak_through_a_wall():
+    # two rooms split by a 0.1 m wall at x = 4.95..5.05 (door further south); a chair stands
+    # 1 cm off the wall's west face, so the far side of the wall is within reach of it
+    rooms = [_room(0, 0.1, 0.1, 4.95, 4.9), _room(1, 5.05, 0.1, 9.9, 4.9)]
+    walls = [_wall(4.95, 0.1, 5.05, 1.0), _wall(4.95, 1.9, 5.05, 4.9)]
+    chair = _thing("chair", 0, 4.5, 3.5, 4.94, 4.0)
+    scene = _scene(10.0, 5.0, rooms, [*walls, chair], [Door(0, 1, 5.0, 1.0, 5.0, 1.9)])
+    grid = NavGrid.from_scene(scene, NAV, AGENT)
+    rect, reach = (4.5, 3.5, 4.94, 4.0), 0.38
+    near = grid.near_rects([rect], reach)
+    beyond = grid.world_to_cell(5.275, 3.725)  # 0.335 m from the chair, behind the wall
+    assert near[beyond]  # distance alone would make it a goal
+    mask = grid.goal_mask(scene, "chair", reach)
+    rows, cols = np.nonzero(mask)
+    assert rows.size > 20
+    assert (grid.cell_centres()[0][cols] < 4.95).all()  # no goal cell east of the wall
+    assert mask[grid.world_to_cell(4.725, 3.225)]  # south of the chair, same room: a goal
+    assert mask[grid.world_to_cell(4.275, 3.725)]  # west of it: a goal
+    assert np.array_equal(mask, grid.view_cells(rect, reach))
+
+
+def test_goal_view_points_hidden_by_furniture_but_not_by_a_picture():
+    # a cabinet between the agent and a sofa hides the sofa; a picture above the agent does not
+    sofa = _thing("sofa", 5, 2.0, 2.0, 3.0, 2.1)
+    cabinet = _thing("cabinet", 3, 2.0, 1.9, 3.0, 1.95)
+    scene = _scene(6.0, 5.0, [_room(0, 0.1, 0.1, 5.9, 4.9)], [sofa, cabinet])
+    grid = NavGrid.from_scene(scene, NAV, AGENT)
+    hidden = grid.view_cells((2.0, 2.0, 3.0, 2.1), 0.38)
+    assert not hidden[grid.world_to_cell(2.525, 1.675)]  # south, behind the cabinet
+    assert hidden[grid.world_to_cell(2.525, 2.375)]  # north, in the open
+    high = _thing("picture", 2, 2.0, 1.9, 3.0, 1.95, z0=1.2, z1=1.7)
+    scene = _scene(6.0, 5.0, [_room(0, 0.1, 0.1, 5.9, 4.9)], [sofa, high])
+    grid = NavGrid.from_scene(scene, NAV, AGENT)
+    assert grid.view_cells((2.0, 2.0, 3.0, 2.1), 0.38)[grid.world_to_cell(2.525, 1.675)]
+
+
+def test_segments_cross_boxes_by_hand():
+    box = np.array([[0.9, -0.1, 1.1, 0.1]])
+    starts = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.1], [0.0, 0.0], [1.0, -1.0], [0.0, -0.5]])
+    ends = np.array([[2.0, 0.0], [0.9, 0.0], [2.0, 0.1], [0.8, 0.0], [1.0, 1.0], [1.4, 0.2]])
+    # through it; ending on its face; along its face; short of it; through it across y;
+    # a diagonal that passes through the corner's interior (at x = 1.0, y = 0.0)
+    assert segments_cross_boxes(starts, ends, box).tolist() == [
+        True, False, False, False, True, True
+    ]  # fmt: skip
+    corner = np.array([[1.0, 0.2]]), np.array([[1.2, 0.0]])  # touches only the corner (1.1, 0.1)
+    assert not segments_cross_boxes(*corner, box)[0]
+    assert segments_cross_boxes(starts, ends, np.zeros((0, 4))).tolist() == [False] * 6
 
 
 def test_fields_are_cached_and_read_only(empty):

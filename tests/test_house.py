@@ -122,7 +122,7 @@ def _gap(a, b) -> float:
 
 def test_no_gap_the_agent_only_just_squeezes_through(houses):
     for scene in houses:
-        obstacles = [b for b in scene.objects if b.z0 < AGENT.height]
+        obstacles = [b for b in scene.objects if b.is_obstacle(AGENT.height)]
         for i, a in enumerate(obstacles):
             room = scene.rooms[a.room_id]
             gaps = [a.x0 - room.x0, room.x1 - a.x1, a.y0 - room.y0, room.y1 - a.y1]
@@ -135,7 +135,7 @@ def test_every_pose_the_physics_allows_has_a_finite_distance(houses):
     for scene in houses[::2]:
         grid = NavGrid.from_scene(scene, NAV, AGENT)
         field = grid.distance_field(grid.goal_mask(scene, scene.objects[0].category, REACH))
-        obstacles = [b for b in scene.boxes if b.kind == "wall" or b.z0 < AGENT.height]
+        obstacles = [b for b in scene.boxes if b.is_obstacle(AGENT.height)]
         for room in scene.rooms:
             points = rng.uniform((room.x0, room.y0), (room.x1, room.y1), size=(150, 2))
             for x, y in points:
@@ -155,6 +155,39 @@ def test_every_room_reachable_and_every_object_approachable(houses):
         for category in scene.categories_present():
             goal = grid.goal_mask(scene, category, REACH)
             assert goal.any() and np.isfinite(field[goal]).all(), category
+
+
+def _sees_without_a_wall(scene: Scene, category: str, points: np.ndarray) -> np.ndarray:
+    """(n,) bool: some instance within REACH of each point has its nearest point in sight,
+    checked by sampling every 1 cm along the segment for points strictly inside a wall."""
+    walls = np.array([[b.x0, b.y0, b.x1, b.y1] for b in scene.boxes if b.kind == "wall"])
+    seen = np.zeros(len(points), bool)
+    t = np.linspace(0.0, 1.0, 41)[:, None, None]  # (41, 1, 1) segments are at most 0.38 m
+    for b in scene.instances_of(category):
+        nearest = np.clip(points, (b.x0, b.y0), (b.x1, b.y1))  # (n, 2)
+        close = np.hypot(*(points - nearest).T) <= REACH
+        samples = points + t * (nearest - points)  # (41, n, 2)
+        x, y = samples[..., :1], samples[..., 1:]  # (41, n, 1) against (m,) walls
+        inside = (walls[:, 0] < x) & (x < walls[:, 2]) & (walls[:, 1] < y) & (y < walls[:, 3])
+        seen |= close & ~inside.any(axis=(0, 2))
+    return seen
+
+
+def test_no_goal_view_point_looks_through_a_wall(houses):
+    hidden = 0  # cells the old rule (distance alone) admits behind a wall: the check can fail
+    for scene in houses[:4]:
+        grid = NavGrid.from_scene(scene, NAV, AGENT)
+        xs, ys = grid.cell_centres()
+        for category in scene.categories_present():
+            rows, cols = np.nonzero(grid.goal_mask(scene, category, REACH))
+            points = np.stack([xs[cols], ys[rows]], axis=1)
+            assert _sees_without_a_wall(scene, category, points).all(), (scene.scene_id, category)
+        for category in scene.categories_present():
+            rects = [(b.x0, b.y0, b.x1, b.y1) for b in scene.instances_of(category)]
+            rows, cols = np.nonzero(grid.near_rects(rects, REACH))
+            points = np.stack([xs[cols], ys[rows]], axis=1)
+            hidden += int((~_sees_without_a_wall(scene, category, points)).sum())
+    assert hidden > 0
 
 
 def test_categories_cover_the_training_scenes():

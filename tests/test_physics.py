@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from clcot_kit.config import AgentConfig
-from clcot_kit.physics import CONTACT_MARGIN, AgentPhysics
+from clcot_kit.physics import CONTACT_MARGIN, AgentPhysics, is_obstacle
 from clcot_kit.scene import Box, Scene
 
 AGENT = AgentConfig()
@@ -40,8 +40,8 @@ def make_scene(objects=(), size=(4.0, 4.0)) -> Scene:
 
 
 def obstacle_array(scene: Scene) -> np.ndarray:
-    """(N, 4) footprints of what blocks the agent, computed independently of physics.py."""
-    blocking = [b for b in scene.boxes if b.kind == "wall" or b.z0 < AGENT.height]
+    """(N, 4) footprints of what blocks the agent (the rule of scene.py, not physics.py)."""
+    blocking = [b for b in scene.boxes if b.is_obstacle(AGENT.height)]
     return np.array([[b.x0, b.y0, b.x1, b.y1] for b in blocking])
 
 
@@ -81,6 +81,18 @@ def test_objects_above_the_agent_are_not_obstacles():
     assert not physics.is_free(3.0, 2.0)  # inside the table
     x, _, collided = physics.move(1.5, 2.0, 0.0, 1.0)  # walks into the table's side
     assert collided and 2.5 - x - R == pytest.approx(CONTACT_MARGIN, abs=1e-9)
+
+
+def test_the_obstacle_rule():
+    scene = make_scene(
+        [(1, 1, 2, 2, 0.0, 0.4), (1, 3, 2, 3.1, 0.88, 1.2), (3, 3, 3.5, 3.1, 0.87, 1.2)]
+    )
+    wall, low, at_height, just_below = scene.boxes[0], *scene.boxes[4:]
+    assert [b.is_obstacle(0.88) for b in (wall, low, at_height, just_below)] == [
+        True, True, False, True
+    ]  # fmt: skip
+    assert not just_below.is_obstacle(0.5) and wall.is_obstacle(0.0)  # walls block any agent
+    assert is_obstacle(at_height, AGENT) is False and is_obstacle(low, AGENT) is True
 
 
 def test_is_free_and_clearance():

@@ -31,7 +31,7 @@ def test_each_stage_alone_and_seed_changes_episodes(tmp_path):
         assert main([stage, "--preset", "tiny", "--out", str(tmp_path / "s0")]) == 0
     assert main(["episodes", "--preset", "tiny", "--seed", "1", "--out", str(tmp_path / "s1")]) == 0
     zero = (tmp_path / "s0" / "tiny" / "episodes" / "val.jsonl").read_text()
-    one = (tmp_path / "s1" / "tiny" / "episodes" / "val.jsonl").read_text()
+    one = (tmp_path / "s1" / "tiny-seed1" / "episodes" / "val.jsonl").read_text()
     assert zero != one
     assert json.loads(zero.splitlines()[0])["preset"] == "tiny"
 
