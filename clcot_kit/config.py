@@ -48,7 +48,9 @@ class AgentConfig:
     """The embodied agent and its action effects (Habitat's ObjectNav settings, NOTES.md)."""
 
     radius: float = 0.18
-    """Agent body radius, metres (paper §IV-B)."""
+    """Agent body radius, metres (paper §IV-B). Houses are generated and verified for the default
+    body; with another radius episodes stay solvable (sampling checks the real grid), but a room
+    may become unreachable."""
     height: float = 0.88
     """Agent height, metres; objects mounted entirely above it are not obstacles."""
     forward_step: float = 0.25
