@@ -25,6 +25,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
+from clcot_kit.episodes import write_atomic  # noqa: E402
 from clcot_kit.house import generate_house  # noqa: E402
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
@@ -132,9 +133,7 @@ def _record(section: str) -> None:
         text = re.sub(re.escape(start) + ".*?" + re.escape(end), lambda _m: block, text, flags=re.S)
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
-    tmp = RESULTS.with_suffix(".tmp")
-    tmp.write_text(text)
-    tmp.replace(RESULTS)
+    write_atomic(RESULTS, text)
     print(f"recorded in {RESULTS}")
 
 

@@ -117,7 +117,7 @@ class ObjectNavEnv(gym.Env):
                 f"options['episode'] must be an EpisodeRecord or a dict, got "
                 f"{type(episode).__name__} (load files with clcot_kit.load_episodes)"
             )
-        self._start(self._check_episode(episode))
+        self._start(episode, self._check_episode(episode))
         return self._observation(), self._info()
 
     def step(self, action):
@@ -179,7 +179,8 @@ class ObjectNavEnv(gym.Env):
             f"from {self.allowed_categories}"
         )
 
-    def _check_episode(self, episode: EpisodeRecord) -> EpisodeRecord:
+    def _check_episode(self, episode: EpisodeRecord) -> float:
+        """Raise naming the field when the episode cannot run here; return its start distance."""
         if episode.preset != self.preset.name:
             raise ValueError(
                 f"episode {episode.episode_id}: field 'preset' is {episode.preset!r} but this env "
@@ -214,9 +215,9 @@ class ObjectNavEnv(gym.Env):
                 "recorded with another preset seed or config?"
             )
         self.world = world
-        return episode
+        return d0
 
-    def _start(self, episode: EpisodeRecord) -> None:
+    def _start(self, episode: EpisodeRecord, start_distance: float) -> None:
         self.episode = episode
         self.target = episode.object_category
         x, y = episode.start_position
@@ -225,8 +226,7 @@ class ObjectNavEnv(gym.Env):
         self.path_length = 0.0
         self.called_stop = self.succeeded = self.over = False
         self.frame: Frame = self.world.camera.render(*self.pose)  # the buffer steps render into
-        self.distance_to_goal = self.world.distance_to_goal(self.target, x, y)
-        self.start_distance = self.distance_to_goal
+        self.distance_to_goal = self.start_distance = start_distance
         self._shortest_path = None  # computed on first use: it costs more than a reset
         self.trajectory = Trajectory(episode=episode, poses=[self.pose])
         self.trajectory.distances.append(self.distance_to_goal)

@@ -146,7 +146,7 @@ class Trajectory:
         )
 
     def save(self, path: str | Path) -> Path:
-        return write_text_atomic(path, json.dumps(self.to_dict(), indent=1) + "\n")
+        return write_atomic(path, json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
@@ -157,7 +157,7 @@ class Trajectory:
 def save_episodes(path: str | Path, records: list[EpisodeRecord]) -> Path:
     """Write episode records as JSON Lines (one record per line), atomically."""
     text = "".join(json.dumps(r.to_dict(), sort_keys=True) + "\n" for r in records)
-    return write_text_atomic(path, text)
+    return write_atomic(path, text)
 
 
 def load_episodes(path: str | Path) -> list[EpisodeRecord]:
@@ -178,14 +178,14 @@ def load_episodes(path: str | Path) -> list[EpisodeRecord]:
     return records
 
 
-def write_text_atomic(path: str | Path, text: str) -> Path:
-    """Write `text` to `path` through a temporary file and a rename (never a half-written file)."""
+def write_atomic(path: str | Path, data: str | bytes) -> Path:
+    """Write text or bytes to `path` through a temporary file and a rename (never half-written)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
         os.chmod(tmp, 0o644)  # mkstemp makes files private; artefacts are meant to be shared
         os.replace(tmp, path)
     except BaseException:

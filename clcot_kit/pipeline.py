@@ -6,6 +6,7 @@ deterministic in the preset and its seed.
 
 from __future__ import annotations
 
+import io
 import json
 import time
 from pathlib import Path
@@ -16,7 +17,7 @@ from clcot_kit import metrics
 from clcot_kit.agents import RandomAgent, outcome_records, run_episodes
 from clcot_kit.config import Preset
 from clcot_kit.env import ObjectNavEnv
-from clcot_kit.episodes import load_episodes, save_episodes, write_text_atomic
+from clcot_kit.episodes import load_episodes, save_episodes, write_atomic
 from clcot_kit.house import load_scene, scene_ids
 from clcot_kit.world import sample_episodes
 
@@ -29,7 +30,7 @@ def build_houses(preset: Preset, out: Path) -> dict:
     scenes = [load_scene(s, preset) for s in tqdm(all_ids, desc="houses")]
     seconds = time.perf_counter() - start
     for scene in scenes:
-        write_text_atomic(out / "houses" / f"{scene.scene_id}.json", scene.to_json())
+        write_atomic(out / "houses" / f"{scene.scene_id}.json", scene.to_json())
     _save_contact_sheet(scenes, ids, out / "houses" / "houses.png")
     summary = {
         "scenes": len(scenes),
@@ -72,7 +73,7 @@ def evaluate_random_agent(preset: Preset, out: Path) -> dict:
     summary = metrics.summarize(records, seed=preset.seed)
     per_category = metrics.by_category(records, seed=preset.seed)
     table = metrics.format_table(summary) + "\n\n" + metrics.format_table(per_category, "target")
-    write_text_atomic(out / "sim" / "random_agent.md", table + "\n")
+    write_atomic(out / "sim" / "random_agent.md", table + "\n")
     result = {"episodes": len(records), "table": table}
     _save_summary(out / "sim" / "random_agent.json", {"records": records, **result})
     print(table)
@@ -89,20 +90,20 @@ def reproduce(preset: Preset, out: Path) -> dict:
 
 
 def _save_summary(path: Path, summary: dict) -> None:
-    write_text_atomic(path, json.dumps(summary, indent=1, default=str) + "\n")
+    write_atomic(path, json.dumps(summary, indent=1, default=str) + "\n")
 
 
 def _save_contact_sheet(scenes, ids: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # A bare Figure (no pyplot): saving a sheet must not switch the caller's backend or leave
+    # figures open in a notebook.
+    from matplotlib.figure import Figure
 
     from clcot_kit.viz import plot_topdown
 
     cols = min(6, len(scenes))
     rows = -(-len(scenes) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
+    fig = Figure(figsize=(3.2 * cols, 3.2 * rows))
+    axes = fig.subplots(rows, cols, squeeze=False)
     val = set(ids["val"])
     for ax, scene in zip(axes.flat, scenes, strict=False):
         plot_topdown(scene, ax=ax, show_labels=False)
@@ -114,8 +115,6 @@ def _save_contact_sheet(scenes, ids: dict, path: Path) -> None:
     for ax in list(axes.flat)[len(scenes) :]:
         ax.axis("off")
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(tmp, dpi=80)
-    plt.close(fig)
-    tmp.replace(path)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    write_atomic(path, buf.getvalue())

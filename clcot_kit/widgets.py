@@ -39,6 +39,19 @@ def composite(frame: Frame, world_map: np.ndarray, max_depth: float = 5.0) -> np
     return np.concatenate([frame.rgb, gap, depth_rgb, gap, small_map], axis=1)
 
 
+def step_picture(world, frame: Frame, poses, shortest_path, target: str) -> np.ndarray:
+    """The composite picture of one step: the frame, and the map with the path up to `poses[-1]`."""
+    world_map = topdown_array(
+        world.scene,
+        agent_pose=poses[-1],
+        path=np.array([p[:2] for p in poses]),
+        shortest_path=shortest_path,
+        target=target,
+        agent_radius=world.preset.agent.radius,
+    )
+    return composite(frame, world_map, world.preset.camera.max_depth)
+
+
 def png_bytes(image: np.ndarray) -> bytes:
     import matplotlib.image
 
@@ -72,14 +85,8 @@ class EpisodePlayer:
                 f"step {i} is out of range; this trajectory has steps 0-{len(poses) - 1}"
             )
         frame = self.world.camera.render(*poses[i])
-        world_map = topdown_array(
-            self.world.scene,
-            agent_pose=poses[i],
-            path=np.array([p[:2] for p in poses[: i + 1]]),
-            shortest_path=self.shortest,
-            target=self.trajectory.episode.object_category,
-        )
-        return composite(frame, world_map, self.preset.camera.max_depth)
+        target = self.trajectory.episode.object_category
+        return step_picture(self.world, frame, poses[: i + 1], self.shortest, target)
 
     def caption(self, i: int) -> str:
         t = self.trajectory
@@ -130,14 +137,9 @@ class Teleop:
 
     def picture(self) -> np.ndarray:
         env = self.env
-        world_map = topdown_array(
-            env.world.scene,
-            agent_pose=env.pose,
-            path=np.array([p[:2] for p in env.trajectory.poses]),
-            shortest_path=env.shortest_path,
-            target=env.target,
+        return step_picture(
+            env.world, env.frame, env.trajectory.poses, env.shortest_path, env.target
         )
-        return composite(env.frame, world_map, env.preset.camera.max_depth)
 
     def status(self) -> str:
         i = self.info
