@@ -9,18 +9,24 @@ house, floorplan, furnish (procedural houses); geodesic, gridgeom (occupancy gri
 paths); physics (pymunk agent); camera, camera_kernels (RGB-D renderer); world (a scene ready to
 act in); episodes (records, trajectories); env (the gymnasium task); metrics (SR, SPL, SoftSPL);
 agents (simple policies and rollouts); viz, raster (pictures); widgets (episode player, teleop);
-pipeline (the stages of `python -m clcot_kit`).
+steering, egomap, searcher, oracle (the demonstrators); demos, demo_files (demonstrations and
+their files); collect (raw
+collection); cleaning (paper §IV-A, Table I); pipeline (the stages of `python -m clcot_kit`).
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
 
-from clcot_kit import layout, metrics
+from clcot_kit import cleaning, collect, demo_files, demos, layout, metrics, pipeline
 from clcot_kit.config import Preset, get_preset
+from clcot_kit.demo_files import DemoSet, load_demos
+from clcot_kit.demos import Demo
 from clcot_kit.env import ACTION_NAMES, ObjectNavEnv
 from clcot_kit.episodes import EpisodeRecord, Trajectory, load_episodes, save_episodes
 from clcot_kit.house import generate_house, load_scene, scene_ids
+from clcot_kit.oracle import ShortestPathOracle
+from clcot_kit.searcher import HumanLikeSearcher, SearcherConfig
 from clcot_kit.world import World, get_world
 
 ENV_ID = "clcot/ObjectNav-v0"
@@ -29,6 +35,17 @@ if ENV_ID not in gym.registry:
 
 __all__ = [
     "ACTION_NAMES",
+    "Demo",
+    "DemoSet",
+    "HumanLikeSearcher",
+    "SearcherConfig",
+    "ShortestPathOracle",
+    "cleaning",
+    "collect",
+    "demo_files",
+    "demos",
+    "load_demos",
+    "pipeline",
     "ENV_ID",
     "EpisodeRecord",
     "ObjectNavEnv",

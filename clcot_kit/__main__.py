@@ -4,6 +4,8 @@ Stages of this release:
   houses       generate every scene of the preset's splits; JSON per scene and a contact sheet
   episodes     sample episode sets for the train and val splits
   random-agent run the random agent on the val episodes; metrics with 95% intervals
+  demos        collect raw human-like and oracle demonstrations (parallel, resumable)
+  clean        the paper's dataset cleaning and the Table I analogue
   reproduce    all of the above, in order (what `make reproduce` runs)
 """
 
@@ -23,6 +25,8 @@ STAGES = {
     "houses": pipeline.build_houses,
     "episodes": pipeline.build_episodes,
     "random-agent": pipeline.evaluate_random_agent,
+    "demos": pipeline.build_demos,
+    "clean": pipeline.clean_demos,
     "reproduce": pipeline.reproduce,
 }
 

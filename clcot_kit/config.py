@@ -132,6 +132,43 @@ class SplitConfig:
 
 
 @dataclass(frozen=True)
+class DemoConfig:
+    """Raw demonstration collection (clcot_kit.collect): the analogue of Habitat-Web data."""
+
+    train_per_scene: int = 24
+    """Raw human-like demonstrations per training scene. The paper has ~1,250 (70k / 56); small
+    keeps a laptop collection to a few minutes."""
+    val_per_scene: int = 20
+    """Raw demonstrations per validation scene (MP3D-Val has ~200 episodes per scene); 80 on
+    small, enough to tell an SR of 90% from 80%."""
+    bad_start_rate: float = 0.05
+    """Share of raw episodes whose start is planted off the floor graph, as crowd-sourced episode
+    files contain: half overlap furniture (not navigable), half stand inside a footprint (cannot
+    reach anything). Habitat-Web's cleaning removed ~23% of its trajectories in all."""
+    raw_max_steps: int = 1000
+    """Step limit while collecting. People were not cut off at 500, so the raw set keeps longer
+    episodes for cleaning to cap, as the paper's did."""
+    frame_stride: int = 1
+    """Stored frames keep every `frame_stride`-th row and column of the camera image (frames
+    re-render exactly from the poses at full size, so storage may be coarser)."""
+    workers: int = 0
+    """Collection processes; 0 uses every core."""
+
+
+@dataclass(frozen=True)
+class CleaningConfig:
+    """Dataset cleaning (clcot_kit.cleaning), paper §IV-A."""
+
+    max_steps: int = 500
+    """Trajectories longer than this are removed (the paper caps at 500 steps)."""
+    class_balance_ratio: float = 1.5
+    """After removing defects, no target class keeps more than this times the median class count
+    (extra trajectories are dropped at random, seeded): 'balanced across object classes'."""
+    scene_type_balance_ratio: float = 1.5
+    """The same cap across scene types (houses binned by size: compact, medium, large)."""
+
+
+@dataclass(frozen=True)
 class Preset:
     """All component configs of one preset."""
 
@@ -145,6 +182,8 @@ class Preset:
     nav: NavConfig = field(default_factory=NavConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
     splits: SplitConfig = field(default_factory=SplitConfig)
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    cleaning: CleaningConfig = field(default_factory=CleaningConfig)
 
 
 def _tiny() -> Preset:
@@ -157,6 +196,13 @@ def _tiny() -> Preset:
         camera=replace(base.camera, height=64, width=64),
         # Short episodes: CI only checks that things run and are consistent.
         task=replace(base.task, max_steps=150),
+        # Tens of demonstrations, collected in seconds; a 150-step cap keeps the cleaning rules
+        # meaningful on short episodes (raw runs go to 300 so some exceed it).
+        # A bad-start rate of 20% so that CI's few episodes include planted starts.
+        demos=replace(
+            base.demos, train_per_scene=5, val_per_scene=5, raw_max_steps=300, bad_start_rate=0.2
+        ),
+        cleaning=replace(base.cleaning, max_steps=150),
         splits=replace(
             base.splits,
             n_train_scenes=4,
@@ -186,6 +232,10 @@ def _paper() -> Preset:
             train_episodes_per_scene=100,
             val_episodes_per_scene=100,
         ),
+        # Demonstrations: the paper's counts divided by one factor, 10, so collection runs in a
+        # few CPU hours: 70,176 / 56 / 10 = 125 per training scene, 2,195 / 11 / 10 = 20 per
+        # validation scene. Stored frames are 120x160 (stride 4); full frames re-render exactly.
+        demos=replace(base.demos, train_per_scene=125, val_per_scene=20, frame_stride=4),
     )
 
 
@@ -225,6 +275,15 @@ _RULES = [
     ("task.min_start_distance", lambda v: v >= 0, ">= 0"),
     ("splits.n_train_scenes", lambda v: v >= 1, ">= 1"),
     ("splits.n_val_scenes", lambda v: v >= 1, ">= 1"),
+    ("demos.train_per_scene", lambda v: v >= 0, ">= 0"),
+    ("demos.val_per_scene", lambda v: v >= 0, ">= 0"),
+    ("demos.bad_start_rate", lambda v: 0 <= v <= 1, "in [0, 1]"),
+    ("demos.raw_max_steps", lambda v: v >= 1, ">= 1"),
+    ("demos.frame_stride", lambda v: v >= 1, ">= 1"),
+    ("demos.workers", lambda v: v >= 0, ">= 0 (0 = every core)"),
+    ("cleaning.max_steps", lambda v: v >= 1, ">= 1"),
+    ("cleaning.class_balance_ratio", lambda v: v >= 1, ">= 1"),
+    ("cleaning.scene_type_balance_ratio", lambda v: v >= 1, ">= 1"),
 ]
 
 

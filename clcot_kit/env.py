@@ -56,7 +56,8 @@ class ObjectNavEnv(gym.Env):
     `slack_reward` per step, plus `success_reward` on success.
 
     ## Termination
-    Terminated when the agent calls stop; truncated after `max_steps` steps (500, or the preset's).
+    Terminated when the agent calls stop; truncated after `max_steps` steps (500, or the preset's;
+    the `max_steps` argument overrides it, e.g. for raw demonstration collection).
     Success: stop called, the target visible (its pixels >= `min_visible_fraction` of the frame) and
     the agent's body edge within `success_distance` (0.2 m) of an instance's footprint (see
     clcot_kit.world for how this relates to Habitat's 0.1 m to view points). `info` carries
@@ -72,6 +73,7 @@ class ObjectNavEnv(gym.Env):
         categories: str | tuple[str, ...] = "all",
         scenes: list[str] | None = None,
         render_mode: str | None = None,
+        max_steps: int | None = None,
     ) -> None:
         self.preset = validate(preset) if isinstance(preset, Preset) else get_preset(preset)
         self.scene_pool = list(scenes) if scenes is not None else self._split_scenes(split)
@@ -80,7 +82,10 @@ class ObjectNavEnv(gym.Env):
             raise ValueError(f"render_mode {render_mode!r}; allowed: None, 'rgb_array'")
         self.render_mode = render_mode
         cam, task = self.preset.camera, self.preset.task
-        self.max_steps = task.max_steps
+        # raw demonstration collection runs past the task's limit, as people did (cleaning caps it)
+        self.max_steps = task.max_steps if max_steps is None else int(max_steps)
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
         self.action_space = spaces.Discrete(6)
         self.observation_space = spaces.Dict(
             {
@@ -117,7 +122,8 @@ class ObjectNavEnv(gym.Env):
                 f"options['episode'] must be an EpisodeRecord or a dict, got "
                 f"{type(episode).__name__} (load files with clcot_kit.load_episodes)"
             )
-        self._start(episode, self._check_episode(episode))
+        check_start = options.get("check_start", True)
+        self._start(episode, self._check_episode(episode, check_start=bool(check_start)))
         return self._observation(), self._info()
 
     def step(self, action):
@@ -179,8 +185,12 @@ class ObjectNavEnv(gym.Env):
             f"from {self.allowed_categories}"
         )
 
-    def _check_episode(self, episode: EpisodeRecord) -> float:
-        """Raise naming the field when the episode cannot run here; return its start distance."""
+    def _check_episode(self, episode: EpisodeRecord, check_start: bool = True) -> float:
+        """Raise naming the field when the episode cannot run here; return its start distance.
+
+        `check_start=False` (reset option) accepts starts that overlap furniture or cannot reach the
+        goal, as raw crowd-sourced episode files contain; such a record stores
+        `geodesic_distance = -1` for "unreachable", and its SPL and SoftSPL are 0."""
         if episode.preset != self.preset.name:
             raise ValueError(
                 f"episode {episode.episode_id}: field 'preset' is {episode.preset!r} but this env "
@@ -195,12 +205,15 @@ class ObjectNavEnv(gym.Env):
                 f"{episode.object_category}; present: {world.scene.categories_present()}"
             )
         x, y = episode.start_position
+        d0 = world.distance_to_goal(episode.object_category, x, y)
+        if not check_start:
+            self.world = world
+            return self._check_unchecked_start(episode, d0)
         if not world.physics.is_free(x, y):
             raise ValueError(
                 f"episode {episode.episode_id}: field 'start_position' {episode.start_position} "
                 "is inside a wall or an object"
             )
-        d0 = world.distance_to_goal(episode.object_category, x, y)
         if not math.isfinite(d0) or d0 <= 0.0:
             raise ValueError(
                 f"episode {episode.episode_id}: field 'start_position' {episode.start_position} "
@@ -215,6 +228,17 @@ class ObjectNavEnv(gym.Env):
                 "recorded with another preset seed or config?"
             )
         self.world = world
+        return d0
+
+    def _check_unchecked_start(self, episode: EpisodeRecord, d0: float) -> float:
+        expected = math.inf if episode.geodesic_distance == -1.0 else episode.geodesic_distance
+        same = d0 == expected or abs(d0 - expected) <= 0.01
+        if not same:
+            raise ValueError(
+                f"episode {episode.episode_id}: field 'geodesic_distance' is "
+                f"{episode.geodesic_distance:.3f} m but this house gives {d0:.3f} m (-1 stands for "
+                "an unreachable start)"
+            )
         return d0
 
     def _start(self, episode: EpisodeRecord, start_distance: float) -> None:
@@ -258,6 +282,10 @@ class ObjectNavEnv(gym.Env):
         self.pose = (x, y, heading, pitch)
         return collided
 
+    def would_succeed(self) -> bool:
+        """Whether calling stop now would succeed (the demonstrations record it at every pose)."""
+        return self._success_now()
+
     def _success_now(self) -> bool:
         """Near *and* visible for the same instance: being near one bed through a wall while seeing
         another across the room is not a success."""
@@ -265,7 +293,8 @@ class ObjectNavEnv(gym.Env):
         x, y = self.pose[:2]
         for box in self.world.targets(self.target):
             seen = visible_fraction(self.frame, [box.box_id + 1]) >= task.min_visible_fraction
-            edge = box.distance_to(x, y) - radius
+            # clamped: the body may stand under an object mounted above it (a picture, a towel)
+            edge = max(box.distance_to(x, y) - radius, 0.0)
             if metrics.success(True, edge, seen, task.success_distance):
                 return True
         return False
@@ -295,11 +324,12 @@ class ObjectNavEnv(gym.Env):
 
     def _info(self, collided: bool = False) -> dict:
         d0, dT, L = self.start_distance, self.distance_to_goal, self.path_length
+        reachable = math.isfinite(d0) and math.isfinite(dT)  # False only for unchecked raw starts
         return {
             "distance_to_goal": dT,
             "success": self.succeeded,
-            "spl": metrics.spl(self.succeeded, d0, L),
-            "soft_spl": metrics.soft_spl(d0, dT, L),
+            "spl": metrics.spl(self.succeeded, d0, L) if reachable else 0.0,
+            "soft_spl": metrics.soft_spl(d0, dT, L) if reachable else 0.0,
             "collisions": self.collisions,
             "collided": collided,
             "path_length": L,

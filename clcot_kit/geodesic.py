@@ -174,6 +174,18 @@ class NavGrid:
         return cls(occupied, clearance, inside_mask, origin, cell, agent.radius, rects)
 
     # ---- coordinates ----------------------------------------------------------------------------
+    def restricted(self, allowed: np.ndarray) -> NavGrid:
+        """The same grid with only `allowed & navigable` cells walkable (e.g. the floor an agent
+        has seen): a new graph and an empty field cache, the arrays shared read-only."""
+        allowed = np.asarray(allowed, bool)
+        if allowed.shape != self.shape:
+            raise ValueError(f"allowed shape {allowed.shape} does not match the grid {self.shape}")
+        grid = NavGrid.__new__(NavGrid)
+        grid.__dict__.update(self.__dict__)
+        grid.navigable = self.navigable & allowed
+        grid._graph, grid._fields = None, {}
+        return grid
+
     def world_to_cell(self, x: float, y: float) -> tuple[int, int]:
         """(row, col) of the cell containing the point (may lie outside the grid)."""
         return (

@@ -15,11 +15,22 @@ from tqdm.auto import tqdm
 
 from clcot_kit import metrics
 from clcot_kit.agents import RandomAgent, outcome_records, run_episodes
+from clcot_kit.cleaning import run_cleaning
+from clcot_kit.collect import collect_demos
 from clcot_kit.config import Preset
 from clcot_kit.env import ObjectNavEnv
 from clcot_kit.episodes import load_episodes, save_episodes, write_atomic
 from clcot_kit.house import load_scene, scene_ids
 from clcot_kit.world import sample_episodes
+
+RUNS_DIR = Path(__file__).resolve().parent.parent / "runs"
+
+
+def run_dir(preset: Preset) -> Path:
+    """Where `python -m clcot_kit` writes a preset's outputs (runs/<preset>, or
+    runs/<preset>-seed<N> for another seed): notebooks read and write the same folders."""
+    name = preset.name if preset.seed == 0 else f"{preset.name}-seed{preset.seed}"
+    return RUNS_DIR / name
 
 
 def build_houses(preset: Preset, out: Path) -> dict:
@@ -80,12 +91,31 @@ def evaluate_random_agent(preset: Preset, out: Path) -> dict:
     return {"episodes": len(records)}
 
 
+def build_demos(preset: Preset, out: Path) -> dict:
+    """Raw human-like and oracle demonstrations (clcot_kit.collect), resumable."""
+    return collect_demos(preset, out)
+
+
+def clean_demos(preset: Preset, out: Path) -> dict:
+    """The paper's cleaning and the Table I analogue (clcot_kit.cleaning)."""
+    if not (out / "demos" / "raw" / "train.jsonl").exists():
+        raise ValueError(
+            f"no raw demonstrations in {out / 'demos' / 'raw'}; run "
+            f"`python -m clcot_kit demos --preset {preset.name}` first"
+        )
+    result = run_cleaning(preset, out)
+    print((out / "demos" / "clean" / "table_one.md").read_text())
+    return result
+
+
 def reproduce(preset: Preset, out: Path) -> dict:
     """Every stage of this release, in order."""
     return {
         "houses": build_houses(preset, out),
         "episodes": build_episodes(preset, out),
         "random_agent": evaluate_random_agent(preset, out),
+        "demos": build_demos(preset, out),
+        "clean": clean_demos(preset, out),
     }
 
 

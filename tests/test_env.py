@@ -230,3 +230,46 @@ def test_bad_arguments_are_named(env):
         env.step(6)
     with pytest.raises(ValueError, match="must be an EpisodeRecord or a dict"):
         env.reset(options={"episode": "runs/tiny/episodes/val.jsonl"})
+
+
+def test_raw_starts_need_check_start_off():
+    preset = ck.get_preset("tiny")
+    world = ck.get_world("house_000", preset)
+    box = max(
+        (b for b in world.scene.objects if b.is_obstacle(preset.agent.height)),
+        key=lambda b: min(b.x1 - b.x0, b.y1 - b.y0),
+    )
+    category = world.reachable_categories()[0]
+    good = world.sample_episode(category, np.random.default_rng(0), episode_id="raw")
+    inside = replace(good, start_position=box.center, geodesic_distance=-1.0)
+    env = ck.ObjectNavEnv(preset=preset, max_steps=7)
+    with pytest.raises(ValueError, match="inside a wall or an object"):
+        env.reset(options={"episode": inside})
+    obs, info = env.reset(options={"episode": inside, "check_start": False})
+    assert math.isinf(info["distance_to_goal"]) and info["spl"] == 0.0
+    for _ in range(7):
+        obs, _, terminated, truncated, info = env.step(MOVE_FORWARD)
+    assert truncated and not terminated and info["steps"] == 7  # max_steps overrides the task's
+    with pytest.raises(ValueError, match="geodesic_distance"):  # -1 must mean unreachable
+        env.reset(options={"episode": replace(good, geodesic_distance=-1.0), "check_start": False})
+
+
+def test_standing_under_a_wall_mounted_target_is_not_an_error():
+    preset = ck.get_preset("tiny")
+    for scene_id in ck.scene_ids(preset.splits)["train"]:
+        world = ck.get_world(scene_id, preset)
+        high = [b for b in world.scene.objects if not b.is_obstacle(preset.agent.height)]
+        for box in high:
+            cx, cy = box.center
+            for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                for k in range(60):  # walk out of the wall until the body fits
+                    x, y = cx + 0.01 * k * dx, cy + 0.01 * k * dy
+                    if world.physics.is_free(x, y):
+                        break
+                if world.physics.is_free(x, y) and box.distance_to(x, y) < preset.agent.radius:
+                    env = ck.ObjectNavEnv(preset=preset, scenes=[scene_id])
+                    env.reset(seed=0)
+                    env.target, env.pose = box.category, (x, y, 0.0, 0.0)
+                    env.would_succeed()  # the body reaches under the object: edge clamped to 0
+                    return
+    pytest.skip("no free spot under a wall-mounted object in the tiny houses")

@@ -21,6 +21,8 @@ def test_reproduce_runs_and_is_deterministic(tmp_path, capsys):
     assert main(["reproduce", "--preset", "tiny", "--out", str(tmp_path / "b")]) == 0
     a, b = _digest(tmp_path / "a" / "tiny"), _digest(tmp_path / "b" / "tiny")
     assert a == b and "episodes/val.jsonl" in a and "sim/random_agent.md" in a
+    assert "demos/raw/train.jsonl" in a and "demos/clean/table_one.md" in a
+    assert any(k.startswith("demos/raw/frames/train/") and k.endswith(".npz") for k in a)
     assert (tmp_path / "a" / "tiny" / "houses" / "houses.png").stat().st_size > 1000
     table = (tmp_path / "a" / "tiny" / "sim" / "random_agent.md").read_text()
     assert "| all | 6 |" in table and "SPL" in table
@@ -43,3 +45,15 @@ def test_bad_episode_file_gives_a_clear_error(tmp_path, capsys):
     assert main(["random-agent", "--preset", "tiny", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "val.jsonl:1" in err and "missing field" in err
+
+
+def test_clean_without_demos_says_what_to_run(tmp_path, capsys):
+    assert main(["clean", "--preset", "tiny", "--out", str(tmp_path)]) == 2
+    assert "python -m clcot_kit demos --preset tiny" in capsys.readouterr().err
+
+
+def test_demo_stages_alone(tmp_path):
+    assert main(["demos", "--preset", "tiny", "--out", str(tmp_path)]) == 0
+    assert main(["clean", "--preset", "tiny", "--out", str(tmp_path)]) == 0
+    table = (tmp_path / "tiny" / "demos" / "clean" / "table_one.md").read_text()
+    assert "HD-35k-C16" in table and "70,176" in table  # ours beside the paper's

@@ -1,0 +1,350 @@
+"""Raw demonstration collection: the analogue of Habitat-Web's crowd-sourced MP3D-HD data.
+
+`collect_demos(preset, out)` runs the human-like searcher (clcot_kit.searcher) on every raw
+episode of the training and validation scenes, and the shortest-path oracle (clcot_kit.oracle) on
+the valid ones, writing under `out/demos/raw/`:
+
+    train.jsonl, val.jsonl                 human-like demonstrations (the raw "MP3D-HD")
+    oracle_train.jsonl, oracle_val.jsonl   oracle demonstrations of the same valid episodes
+    frames/<file>/<demo_id>.npz            each demonstration's frames
+    summary.json, demonstrators.md         counts, planted defects, SR / SPL beside the paper
+
+The raw set keeps the defects of crowd-sourced data, for cleaning (clcot_kit.cleaning) to remove:
+- failed trajectories (the searcher's own: wrong stops, giving up, running out of steps);
+- planted bad starts (`DemoConfig.bad_start_rate`): half overlap a piece of furniture (not
+  navigable), half stand inside a footprint (nothing is reachable from there), as episode files
+  made on a navmesh with islands contain. From inside a footprint the searcher finds nothing and
+  gives up; from an overlapping start it can often step clear and even succeed, as people did
+  from slightly-off navmesh starts; cleaning removes both kinds all the same;
+- episodes over 500 steps: collection runs to `raw_max_steps` (1000), as people were not cut off.
+
+Collection runs in parallel (`DemoConfig.workers`, 0 = every core) with a progress bar and is
+resumable: a demonstration's frames are written before its line, lines are appended in episode
+order, and a restarted collection skips the ids already in the file (clcot_kit.demo_files.DemoWriter
+drops a partial last line). Every demonstration depends only on the preset, its seed and its
+episode, so the files are the same whatever the number of workers or interruptions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from clcot_kit import metrics
+from clcot_kit.camera import visible_fraction
+from clcot_kit.config import Preset
+from clcot_kit.demo_files import DemoWriter, load_demos, save_frames
+from clcot_kit.demos import Demo
+from clcot_kit.env import ObjectNavEnv
+from clcot_kit.episodes import EpisodeRecord, Trajectory, write_atomic
+from clcot_kit.house import scene_ids
+from clcot_kit.oracle import ShortestPathOracle
+from clcot_kit.searcher import HumanLikeSearcher
+from clcot_kit.world import World, get_world, sample_episodes
+
+DEMONSTRATORS = {"human_like": HumanLikeSearcher, "oracle": ShortestPathOracle}
+PAPER_HUMANS = {"success": 0.937, "spl": 0.425}  # paper Table II, "Humans"
+
+
+@dataclass(frozen=True)
+class DemoTask:
+    """One demonstration to collect."""
+
+    demo_id: str
+    split: str
+    episode: EpisodeRecord
+    demonstrator: str
+    """A key of DEMONSTRATORS."""
+    planted: tuple[str, ...] = ()
+    """Defects planted in the episode on purpose (documentation; cleaning never reads it)."""
+
+
+# ---- planning the raw episodes -------------------------------------------------------------------
+def raw_tasks(preset: Preset, split: str) -> tuple[list[DemoTask], list[DemoTask]]:
+    """The human-like tasks of a split (some with planted bad starts) and the oracle tasks (the
+    same episodes, valid starts only)."""
+    per_scene = {"train": preset.demos.train_per_scene, "val": preset.demos.val_per_scene}[split]
+    episodes = sample_episodes(
+        preset, scene_ids(preset.splits)[split], per_scene, preset.seed, prefix=f"{split}_"
+    )
+    rng = np.random.default_rng([preset.seed, *f"plant-{split}".encode()])
+    human, oracle = [], []
+    for k, episode in enumerate(episodes):
+        planted: tuple[str, ...] = ()
+        if rng.random() < preset.demos.bad_start_rate:
+            kind = "non_navigable_start" if k % 2 == 0 else "unreachable_start"
+            bad = plant_bad_start(get_world(episode.scene_id, preset), episode, kind, rng)
+            if bad is not None:
+                episode, planted = bad, (kind,)
+        human.append(DemoTask(episode.episode_id, split, episode, "human_like", planted))
+        if not planted:
+            oracle.append(DemoTask(episode.episode_id, split, episode, "oracle"))
+    return human, oracle
+
+
+def plant_bad_start(
+    world: World, episode: EpisodeRecord, kind: str, rng: np.random.Generator
+) -> EpisodeRecord | None:
+    """The episode with its start moved onto furniture: overlapping an edge by half the body
+    (`non_navigable_start`) or at the middle of a footprint (`unreachable_start`)."""
+    radius = world.preset.agent.radius
+    boxes = [b for b in world.scene.objects if b.is_obstacle(world.preset.agent.height)]
+    if kind == "unreachable_start":  # big enough that no floor cell is within snapping reach
+        boxes = [b for b in boxes if min(b.x1 - b.x0, b.y1 - b.y0) >= 0.6]
+    for i in rng.permutation(len(boxes)):
+        box = boxes[int(i)]
+        if kind == "unreachable_start":
+            x, y = box.center
+        else:  # just outside one side, so the body sticks half a radius into the box
+            x = float(rng.uniform(box.x0, box.x1))
+            y = box.y0 - 0.5 * radius if rng.random() < 0.5 else box.y1 + 0.5 * radius
+        if world.scene.room_at(x, y) < 0 or _near_wall(world, x, y, radius):
+            continue
+        d0 = world.distance_to_goal(episode.object_category, x, y)
+        if kind == "unreachable_start" and math.isfinite(d0):
+            continue
+        return replace(
+            episode,
+            start_position=(round(x, 4), round(y, 4)),
+            geodesic_distance=round(d0, 4) if math.isfinite(d0) else -1.0,
+        )
+    return None
+
+
+def _near_wall(world: World, x: float, y: float, radius: float) -> bool:
+    walls = [b for b in world.scene.boxes if b.kind == "wall"]
+    return min(b.distance_to(x, y) for b in walls) < radius
+
+
+# ---- running one demonstration ---------------------------------------------------------------
+_ENVS: dict[tuple, ObjectNavEnv] = {}  # per process: one env per preset
+
+
+class ReplayAgent:
+    """Plays back recorded actions (a teleop session) so they become a demonstration."""
+
+    def __init__(self, actions: list[int], name: str = "teleop") -> None:
+        self.actions, self.name = list(actions), name
+
+    def config_dict(self) -> dict:
+        return {"replayed_actions": len(self.actions)}
+
+    def reset(self, episode: EpisodeRecord, env: ObjectNavEnv) -> None:
+        self.step = 0
+
+    def act(self, obs: dict, info: dict) -> int:
+        if self.step >= len(self.actions):
+            raise ValueError(
+                f"the recording has {len(self.actions)} actions but its episode is not over; "
+                "record until stop or the step limit"
+            )
+        self.step += 1
+        return self.actions[self.step - 1]
+
+
+def run_demo(preset: Preset, task: DemoTask, frames_path: Path | None, agent=None) -> Demo:
+    """Run one demonstration to the end; save its frames to `frames_path` (if given). `agent`
+    defaults to a new `DEMONSTRATORS[task.demonstrator]` seeded with the preset's seed."""
+    key = (preset,)
+    if key not in _ENVS:
+        _ENVS[key] = ObjectNavEnv(preset=preset, max_steps=preset.demos.raw_max_steps)
+    env = _ENVS[key]
+    agent = agent or DEMONSTRATORS[task.demonstrator](seed=preset.seed)
+    obs, info = env.reset(options={"episode": task.episode, "check_start": not task.planted})
+    agent.reset(task.episode, env)
+    stride = preset.demos.frame_stride
+    targets = [b.box_id + 1 for b in env.world.targets(task.episode.object_category)]
+    rgb, depth, visible, would = [], [], [], []
+
+    def record() -> None:
+        rgb.append(env.frame.rgb[::stride, ::stride].copy())
+        depth.append(env.frame.depth[::stride, ::stride].copy())
+        visible.append(round(visible_fraction(env.frame, targets), 5))
+        would.append(bool(env.would_succeed()))
+
+    record()
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+        record()
+        done = terminated or truncated
+    frames = None
+    if frames_path is not None:
+        save_frames(frames_path, np.stack(rgb), np.stack(depth))
+        frames = {
+            "file": "",
+            "count": len(rgb),
+            "height": rgb[0].shape[0],
+            "width": rgb[0].shape[1],
+        }
+    trajectory = env.trajectory
+    return Demo(
+        demo_id=task.demo_id,
+        split=task.split,
+        episode=task.episode,
+        demonstrator=task.demonstrator,
+        demonstrator_config=agent.config_dict(),
+        seed=preset.seed,
+        actions=list(trajectory.actions),
+        poses=[tuple(round(v, 5) for v in p) for p in trajectory.poses],
+        distances=[round(d, 4) if math.isfinite(d) else math.inf for d in trajectory.distances],
+        target_visible=visible,
+        success_if_stop=would,
+        outcome=_rounded(trajectory.outcome),
+        frames=frames,
+        planted=list(task.planted),
+    )
+
+
+def demo_from_trajectory(
+    trajectory: Trajectory, preset: Preset, demo_id: str, frames_dir: str | Path
+) -> Demo:
+    """A recorded trajectory (e.g. `Teleop.save`) replayed into a demonstration with per-step
+    flags and frames, in the same format as the collected ones (split `teleop`). Its frames go
+    to `frames_dir/<demo_id>.npz`; `frames.file` is relative to `frames_dir`'s parent folder, so
+    add it to a JSONL file there with `add_demos`."""
+    frames_dir = Path(frames_dir)
+    task = DemoTask(demo_id, "teleop", trajectory.episode, trajectory.agent or "teleop")
+    agent = ReplayAgent(trajectory.actions, name=task.demonstrator)
+    demo = run_demo(preset, task, frames_dir / f"{demo_id}.npz", agent=agent)
+    if demo.actions != list(trajectory.actions):
+        raise ValueError(f"{demo_id}: replaying the recording did not reproduce its actions")
+    demo.frames["file"] = f"{frames_dir.name}/{demo_id}.npz"
+    return demo
+
+
+def add_demos(jsonl: str | Path, demos: list[Demo]) -> Path:
+    """Append demonstrations (e.g. your own teleop ones) to a demonstration file."""
+    with DemoWriter(jsonl) as writer:
+        for demo in demos:
+            writer.append(demo)
+    return Path(jsonl)
+
+
+def _rounded(outcome: dict) -> dict:
+    # rounded so the JSON text does not depend on the last bits of float arithmetic
+    return {
+        k: (round(v, 5) if isinstance(v, float) and math.isfinite(v) else v)
+        for k, v in outcome.items()
+    }
+
+
+def _work(args: tuple[Preset, DemoTask, str, str]) -> dict:
+    preset, task, frames_abs, frames_rel = args
+    demo = run_demo(preset, task, Path(frames_abs))
+    demo.frames["file"] = frames_rel
+    return demo.to_dict()
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # two workers on two cores: no oversubscription
+
+
+# ---- collecting a file -----------------------------------------------------------------------
+def collect_file(
+    preset: Preset, tasks: list[DemoTask], jsonl: Path, desc: str, workers: int | None = None
+) -> int:
+    """Collect `tasks` into `jsonl` (resuming: ids already there are skipped). Returns how many
+    demonstrations were collected now."""
+    frames_dir = jsonl.parent / "frames" / jsonl.stem
+    with DemoWriter(jsonl) as writer:
+        todo = [t for t in tasks if t.demo_id not in writer.done_ids]
+        jobs = [
+            (
+                preset,
+                t,
+                str(frames_dir / f"{t.demo_id}.npz"),
+                f"frames/{jsonl.stem}/{t.demo_id}.npz",
+            )
+            for t in todo
+        ]
+        n = workers if workers is not None else (preset.demos.workers or os.cpu_count() or 1)
+        bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="demo")
+        if n <= 1 or len(jobs) <= 1:
+            results = map(_work, jobs)
+            for d in results:
+                writer.append(Demo.from_dict(d))
+                bar.update()
+        else:
+            with mp.get_context("spawn").Pool(n, initializer=_init_worker) as pool:
+                for d in pool.imap(_work, jobs, chunksize=1):  # in order: files do not depend on n
+                    writer.append(Demo.from_dict(d))
+                    bar.update()
+        bar.close()
+    return len(todo)
+
+
+def collect_demos(preset: Preset, out: Path) -> dict:
+    """Collect the raw human-like and oracle demonstrations of both splits (resumable)."""
+    raw = out / "demos" / "raw"
+    collected = {}
+    for split in ("train", "val"):
+        human, oracle = raw_tasks(preset, split)
+        collected[split] = collect_file(preset, human, raw / f"{split}.jsonl", f"human {split}")
+        collected[f"oracle_{split}"] = collect_file(
+            preset, oracle, raw / f"oracle_{split}.jsonl", f"oracle {split}"
+        )
+    summary = summarize_raw(preset, raw)
+    write_atomic(raw / "summary.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
+    write_atomic(raw / "demonstrators.md", demonstrator_table(summary) + "\n")
+    print(demonstrator_table(summary))
+    return {"collected_now": collected, "files": {k: v["demos"] for k, v in summary.items()}}
+
+
+# ---- what was collected ---------------------------------------------------------------------
+def task_outcome(demo: Demo, max_steps: int) -> dict:
+    """The demonstration scored under the task's rules: a success after `max_steps` is a failure."""
+    ok = demo.success and demo.n_steps <= max_steps
+    return {
+        "success": ok,
+        "spl": float(demo.outcome["spl"]) if ok else 0.0,
+        "soft_spl": float(demo.outcome["soft_spl"]) if demo.n_steps <= max_steps else 0.0,
+        "object_category": demo.category,
+    }
+
+
+def summarize_raw(preset: Preset, raw: Path) -> dict:
+    """Counts, defect proportions and SR / SPL (task rules, 95% bootstrap intervals) per file."""
+    summary = {}
+    for name in ("train", "val", "oracle_train", "oracle_val"):
+        demos = load_demos(raw / f"{name}.jsonl")
+        if not demos:
+            continue
+        steps = np.array([d.n_steps for d in demos])
+        records = [task_outcome(d, preset.task.max_steps) for d in demos]
+        stats = metrics.summarize(records, metrics=("success", "spl", "soft_spl"), seed=preset.seed)
+        summary[name] = {
+            "demos": len(demos),
+            "failed": sum(not d.success for d in demos),
+            "planted": sum(bool(d.planted) for d in demos),
+            "over_max_steps": int((steps > preset.task.max_steps).sum()),
+            "steps_mean": round(float(steps.mean()), 1),
+            "metrics": {
+                k: [round(m.mean, 4), round(m.low, 4), round(m.high, 4)]
+                for k, m in stats.metrics.items()
+            },
+        }
+    return summary
+
+
+def demonstrator_table(summary: dict) -> str:
+    """Markdown: SR and SPL of each demonstrator beside the paper's human row."""
+    lines = [
+        "| Demonstrations | Episodes | SR % [95% CI] | SPL % [95% CI] | Paper humans SR / SPL |",
+        "|---|---:|---|---|---|",
+    ]
+    for name, s in summary.items():
+        sr, spl = s["metrics"]["success"], s["metrics"]["spl"]
+        lines.append(
+            f"| {name} | {s['demos']} | {100 * sr[0]:.1f} [{100 * sr[1]:.1f}, {100 * sr[2]:.1f}] | "
+            f"{100 * spl[0]:.1f} [{100 * spl[1]:.1f}, {100 * spl[2]:.1f}] | "
+            f"{100 * PAPER_HUMANS['success']:.1f} / {100 * PAPER_HUMANS['spl']:.1f} |"
+        )
+    return "\n".join(lines)

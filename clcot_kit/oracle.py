@@ -1,0 +1,100 @@
+"""The shortest-path oracle: DivScene's kind of supervision, and the best SPL the actions allow.
+
+It knows everything the simulator knows. It walks down the target category's geodesic distance
+field (clcot_kit.steering.descend) until its body edge is within the success distance of an
+instance it can see, turns to face that instance, tilts the camera if the object sits above or
+below the view, and calls stop once `env.would_succeed()` says a stop would count. Its path is
+the geodesic shortest path as far as 0.25 m steps and 30° turns can follow it, so its SPL is the
+ceiling for every agent in this action space (a little below 1: the steps zig-zag around corners).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from clcot_kit.env import MOVE_FORWARD, STOP, TURN_LEFT, ObjectNavEnv
+from clcot_kit.episodes import EpisodeRecord
+from clcot_kit.scene import Box
+from clcot_kit.steering import descend, nearest_point, pitch_towards, turn_towards
+
+
+@dataclass(frozen=True)
+class OracleConfig:
+    """The oracle has no randomness; these only bound its patience at the goal."""
+
+    face_tolerance: float = 15.0
+    """Degrees: facing an instance this well is enough (a 30° turn cannot do better than 15°)."""
+    max_goal_actions: int = 8
+    """Turns and tilts tried beside the target before stopping anyway (a stop that may fail is
+    better than circling until the step limit)."""
+
+
+class ShortestPathOracle:
+    """Follows the geodesic shortest path to the nearest view point, faces the target, stops."""
+
+    name = "oracle"
+
+    def __init__(self, config: OracleConfig | None = None, seed: int = 0) -> None:
+        self.config = config or OracleConfig()
+        self.seed = seed  # unused (the oracle is deterministic); kept for the common interface
+
+    def config_dict(self) -> dict:
+        return asdict(self.config)
+
+    def reset(self, episode: EpisodeRecord, env: ObjectNavEnv) -> None:
+        self.env = env
+        self.goal_actions = 0
+
+    def act(self, obs: dict, info: dict) -> int:
+        env = self.env
+        if env.would_succeed():
+            return STOP
+        world, pose = env.world, env.pose
+        box = self._near_instance()
+        if box is not None:
+            return self._finish_at(box)
+        action = descend(
+            world.navgrid,
+            world.physics,
+            world.goal_field(env.target),
+            pose,
+            step=env.preset.agent.forward_step,
+            turn=math.radians(env.preset.agent.turn_angle),
+        )
+        if action is not None:
+            return action
+        # At the field's bottom but not near enough (grid vs exact distance): edge closer.
+        box = min(world.targets(env.target), key=lambda b: b.distance_to(*pose[:2]))
+        return turn_towards(pose, nearest_point(box, *pose[:2])) or MOVE_FORWARD
+
+    def _near_instance(self) -> Box | None:
+        """The nearest target instance whose footprint is within the success distance."""
+        env = self.env
+        x, y = env.pose[:2]
+        world = env.world
+        row, col = world.navgrid.world_to_cell(x, y)
+        h, w = world.navgrid.shape
+        in_goal = 0 <= row < h and 0 <= col < w and world.goal_field(env.target)[row, col] == 0.0
+        if not in_goal:  # a view point (line of sight), not just near through a wall
+            return None
+        reach = env.preset.agent.radius + env.preset.task.success_distance
+        near = [b for b in world.targets(env.target) if b.distance_to(x, y) < reach]
+        return min(near, key=lambda b: b.distance_to(x, y)) if near else None
+
+    def _finish_at(self, box: Box) -> int:
+        env, cfg = self.env, self.config
+        self.goal_actions += 1
+        if self.goal_actions > cfg.max_goal_actions:
+            return STOP
+        pose, agent = env.pose, env.preset.agent
+        action = turn_towards(pose, box.center, math.radians(cfg.face_tolerance))
+        if action is None:
+            action = pitch_towards(
+                pose,
+                box,
+                env.preset.camera.camera_height,
+                math.radians(agent.max_pitch),
+                math.radians(agent.pitch_step),
+            )
+        return TURN_LEFT if action is None else action

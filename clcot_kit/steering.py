@@ -1,0 +1,93 @@
+"""Low-level steering shared by the demonstrators: turn a distance field into the next action.
+
+Both demonstrators decide *where* to go in their own way (the oracle knows the goal, the human-like
+searcher guesses), then walk there the same way: down a geodesic distance field towards the chosen
+cells. With Habitat's actions the agent can only face one of 12 headings (30° turns) and step
+0.25 m, so "follow the field" means: try a step along each of the 12 headings (the physics says
+where each would end, blocked steps end at contact), look up the field at each end point, and
+either step forward (if the current heading is as good as the best, within `slack`) or turn the
+shorter way towards the best heading. Turns cost steps but no path length, so this keeps SPL as
+high as the action space allows.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from clcot_kit.env import LOOK_DOWN, LOOK_UP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from clcot_kit.geodesic import NavGrid
+from clcot_kit.physics import AgentPhysics
+from clcot_kit.scene import Box
+
+N_HEADINGS = 12  # 360° / 30° turns
+
+
+def descend(
+    navgrid: NavGrid,
+    physics: AgentPhysics,
+    field: np.ndarray,
+    pose: tuple[float, float, float, float],
+    step: float = 0.25,
+    turn: float = math.radians(30.0),
+    slack: float = 0.03,
+) -> int | None:
+    """The action that walks down `field` from `pose`, or None if no step along any of the
+    reachable headings gets closer (the walker is at the field's bottom, or boxed in)."""
+    x, y, heading, _ = pose
+    here = navgrid.distance_at(field, x, y)
+    k_turns = int(round(2 * math.pi / turn))
+    ends = []
+    for k in range(k_turns):
+        nx, ny, _ = physics.move(x, y, heading + k * turn, step)
+        ends.append(navgrid.distance_at(field, nx, ny))
+    ends = np.array(ends)  # (12,) field value after a step along heading + k * turn
+    best = int(np.argmin(ends))
+    if not ends[best] < here - 1e-3:
+        return None
+    if ends[0] <= ends[best] + slack and ends[0] < here - 1e-3:
+        return MOVE_FORWARD
+    return TURN_LEFT if best <= k_turns // 2 else TURN_RIGHT
+
+
+def turn_towards(
+    pose: tuple[float, float, float, float],
+    point: tuple[float, float],
+    tolerance: float = math.radians(15.0),
+) -> int | None:
+    """TURN_LEFT/TURN_RIGHT to face `point`, or None when already within `tolerance`."""
+    x, y, heading, _ = pose
+    error = _wrap(math.atan2(point[1] - y, point[0] - x) - heading)
+    if abs(error) <= tolerance:
+        return None
+    return TURN_LEFT if error > 0 else TURN_RIGHT
+
+
+def pitch_towards(
+    pose: tuple[float, float, float, float],
+    box: Box,
+    camera_height: float,
+    max_pitch: float,
+    pitch_step: float,
+) -> int | None:
+    """LOOK_UP/LOOK_DOWN to bring a box's vertical middle towards the image centre, or None if
+    the pitch is already the closest the 30° steps allow."""
+    x, y, _, pitch = pose
+    distance = max(box.distance_to(x, y), 0.05)
+    wanted = math.atan2(0.5 * (box.z0 + box.z1) - camera_height, distance)
+    wanted = float(np.clip(wanted, -max_pitch, max_pitch))
+    if abs(wanted - pitch) <= 0.5 * pitch_step + 1e-6:
+        return None
+    return LOOK_UP if wanted > pitch else LOOK_DOWN
+
+
+def nearest_point(box: Box, x: float, y: float) -> tuple[float, float]:
+    """The point of a box's footprint nearest to (x, y) (the centre if inside)."""
+    if box.distance_to(x, y) == 0.0:
+        return box.center
+    return (min(max(x, box.x0), box.x1), min(max(y, box.y0), box.y1))
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi

@@ -1,0 +1,114 @@
+"""Raw collection: planted defects, per-step flags, parallel = serial, resume after a crash."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+import clcot_kit as ck
+from clcot_kit.collect import (
+    DemoTask,
+    add_demos,
+    collect_file,
+    demo_from_trajectory,
+    raw_tasks,
+    run_demo,
+    task_outcome,
+)
+from clcot_kit.demo_files import DemoSet, load_frames
+from clcot_kit.widgets import Teleop
+
+PRESET = ck.get_preset("tiny")
+
+
+def _bytes(folder):
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*.*"))}
+
+
+def test_workers_and_resume_give_identical_files(tmp_path):
+    human, _ = raw_tasks(PRESET, "val")
+    serial = tmp_path / "serial" / "val.jsonl"
+    assert collect_file(PRESET, human, serial, "serial", workers=1) == len(human)
+    # a crash: the first four demos landed, the fifth's line was cut off mid-write
+    resumed = tmp_path / "resumed" / "val.jsonl"
+    collect_file(PRESET, human[:4], resumed, "first part", workers=1)
+    fifth = serial.read_text().splitlines()[4]
+    with open(resumed, "a") as f:
+        f.write(fifth[: len(fifth) // 2])
+    assert collect_file(PRESET, human, resumed, "resumed", workers=2) == len(human) - 4
+    assert _bytes(serial.parent) == _bytes(resumed.parent)
+    assert collect_file(PRESET, human, resumed, "again", workers=1) == 0  # nothing left to do
+
+
+def test_planted_starts_are_really_bad_and_the_searcher_gives_up():
+    preset = replace(PRESET, demos=replace(PRESET.demos, bad_start_rate=1.0))
+    human, oracle = raw_tasks(preset, "val")
+    kinds = [t.planted for t in human]
+    assert ("non_navigable_start",) in kinds and ("unreachable_start",) in kinds
+    assert oracle == []  # the oracle only runs valid starts
+    for task in human:
+        world = ck.get_world(task.episode.scene_id, preset)
+        x, y = task.episode.start_position
+        assert not world.physics.is_free(x, y)
+        if task.planted == ("unreachable_start",):
+            assert math.isinf(world.distance_to_goal(task.episode.object_category, x, y))
+            assert task.episode.geodesic_distance == -1.0
+    task = next(t for t in human if t.planted == ("unreachable_start",))
+    demo = run_demo(preset, task, frames_path=None)
+    assert not demo.success and demo.n_steps < 100 and math.isinf(demo.distances[0])
+    again = ck.Demo.from_dict(demo.to_dict())  # inf survives JSON as null
+    assert math.isinf(again.distances[-1]) and again.planted == ["unreachable_start"]
+
+
+def test_demo_records_flags_and_frames(tmp_path):
+    _, oracle = raw_tasks(PRESET, "train")
+    demo = run_demo(PRESET, oracle[0], frames_path=tmp_path / "f.npz")
+    n = len(demo.poses)
+    assert n == len(demo.actions) + 1 == len(demo.target_visible) == len(demo.success_if_stop)
+    assert demo.success and demo.success_if_stop[-1] and not demo.success_if_stop[0]
+    assert demo.target_visible[-1] >= PRESET.task.min_visible_fraction
+    rgb, depth = load_frames(tmp_path / "f.npz")
+    assert (
+        rgb.shape == (n, PRESET.camera.height, PRESET.camera.width, 3)
+        and depth.shape == rgb.shape[:3]
+    )
+    assert demo.demonstrator_config == ck.collect.DEMONSTRATORS["oracle"]().config_dict()
+
+
+def test_task_rules_count_a_late_success_as_a_failure():
+    _, oracle = raw_tasks(PRESET, "val")
+    demo = run_demo(PRESET, oracle[0], frames_path=None)
+    assert task_outcome(demo, max_steps=demo.n_steps)["success"]
+    late = task_outcome(demo, max_steps=demo.n_steps - 1)
+    assert not late["success"] and late["spl"] == 0.0
+
+
+def test_teleop_recording_becomes_a_demo(tmp_path):
+    env = ck.ObjectNavEnv(preset=PRESET, split="val", max_steps=PRESET.demos.raw_max_steps)
+    pad = Teleop(env, seed=4)
+    for action in (2, 2, 1, 1, 3, 1, 0):
+        pad.press(action)
+    recording = ck.Trajectory.load(pad.save(tmp_path / "me.json"))
+    demo = demo_from_trajectory(recording, PRESET, "me_001", tmp_path / "teleop" / "frames")
+    assert demo.split == "teleop" and demo.actions == [2, 2, 1, 1, 3, 1, 0]
+    path = add_demos(tmp_path / "teleop" / "mine.jsonl", [demo])
+    ds = DemoSet(path)
+    assert ds.ids() == ["me_001"]
+    rgb, _ = ds.frames(0)
+    assert len(rgb) == 8 and np.array_equal(ds[0].poses, demo.poses)
+
+
+def test_replay_of_a_wrong_recording_is_refused(tmp_path):
+    env = ck.ObjectNavEnv(preset=PRESET, split="val", max_steps=PRESET.demos.raw_max_steps)
+    pad = Teleop(env, seed=4)
+    pad.press(1)  # not over yet: replaying it cannot finish the episode
+    recording = ck.Trajectory.load(pad.save(tmp_path / "short.json"))
+    try:
+        demo_from_trajectory(recording, PRESET, "short", tmp_path / "frames")
+    except ValueError as err:
+        assert "not over" in str(err)
+    else:
+        raise AssertionError("an unfinished recording must be refused")
+    assert DemoTask("a", "val", recording.episode, "oracle").planted == ()

@@ -1,0 +1,142 @@
+"""The human-like searcher and its own map: it never reads the goal, it searches, it is seeded."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import clcot_kit as ck
+from clcot_kit.egomap import EgoMap
+from clcot_kit.env import TURN_LEFT
+from clcot_kit.gridgeom import segments_cross_boxes
+from clcot_kit.oracle import ShortestPathOracle
+from clcot_kit.searcher import HumanLikeSearcher, SearcherConfig
+from clcot_kit.world import sample_episodes
+
+PRESET = ck.get_preset("tiny")
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    return sample_episodes(PRESET, ck.scene_ids(PRESET.splits)["val"], 3, 0, prefix="t_")
+
+
+class _BlindWorld:
+    """What the searcher may use of a world: the house's looks, the grid, the physics. No goal
+    fields, no distances to the goal: touching them raises AttributeError."""
+
+    def __init__(self, world):
+        self.scene, self.navgrid, self.physics = world.scene, world.navgrid, world.physics
+
+
+class _BlindEnv:
+    def __init__(self, env):
+        self._env = env
+        self.preset = env.preset
+
+    frame = property(lambda self: self._env.frame)
+    pose = property(lambda self: self._env.pose)
+    world = property(lambda self: _BlindWorld(self._env.world))
+
+
+def _run(env, agent, episode, blind=False):
+    obs, info = env.reset(options={"episode": episode})
+    agent.reset(episode, _BlindEnv(env) if blind else env)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+        done = terminated or truncated
+    return env.trajectory
+
+
+def test_searcher_never_reads_the_goal(episodes):
+    env = ck.ObjectNavEnv(preset=PRESET, max_steps=200)
+    searcher = HumanLikeSearcher(seed=0)
+    free = [_run(env, searcher, ep).actions for ep in episodes[:3]]
+    blind = [_run(env, searcher, ep, blind=True).actions for ep in episodes[:3]]
+    assert blind == free  # the same decisions with the goal made unreadable
+
+
+def test_searcher_searches_rather_than_beelines(episodes):
+    env = ck.ObjectNavEnv(preset=PRESET, max_steps=500)
+    human, oracle = HumanLikeSearcher(seed=0), ShortestPathOracle()
+    h = [_run(env, human, ep).outcome for ep in episodes]
+    o = [_run(env, oracle, ep).outcome for ep in episodes]
+    assert np.mean([r["success"] for r in h]) >= 0.6
+    assert all(r["success"] for r in o)
+    assert np.mean([r["spl"] for r in h]) < np.mean([r["spl"] for r in o])
+    assert np.mean([r["steps"] for r in h]) > 1.5 * np.mean([r["steps"] for r in o])
+
+
+def test_opening_look_around_and_seeding(episodes):
+    env = ck.ObjectNavEnv(preset=PRESET, max_steps=200)
+    always = HumanLikeSearcher(SearcherConfig(look_around_probability=1.0), seed=0)
+    actions = _run(env, always, episodes[0]).actions
+    assert actions[:12] == [TURN_LEFT] * 12
+    runs = {
+        seed: [_run(env, HumanLikeSearcher(seed=seed), ep).actions for ep in episodes[:3]]
+        for seed in (0, 1)
+    }
+    again = [_run(env, HumanLikeSearcher(seed=0), ep).actions for ep in episodes[:3]]
+    assert again == runs[0] and runs[1] != runs[0]
+
+
+def test_egomap_sees_nothing_through_walls():
+    env = ck.ObjectNavEnv(preset=PRESET, split="val")
+    env.reset(seed=3)
+    world = env.world
+    m = EgoMap(world.scene, world.navgrid, 0.88, PRESET.camera.hfov, PRESET.camera.width)
+    for _ in range(12):  # a full turn in place
+        m.update(env.frame, env.pose)
+        env.step(TURN_LEFT)
+    rows, cols = np.nonzero(m.seen)
+    xs, ys = world.navgrid.cell_to_world(rows, cols)
+    x, y = env.pose[:2]
+    ends = np.stack([xs, ys], axis=1)
+    start = np.array([x, y])
+    direction = ends - start
+    length = np.linalg.norm(direction, axis=1, keepdims=True)
+    # pull each seen cell back by 15 cm: a hit cell (and, at a grazing angle, its centre) may lie
+    # in the wall's face; a leak into the next room would lie beyond the 10 cm wall
+    back = np.clip(1 - 0.15 / np.maximum(length, 1e-9), 0, 1)
+    pulled = start + direction * back
+    # walls shrunk by half a cell diagonal: a ray passing a door jamb by a centimetre marks cells
+    # whose centres lie just across the jamb's corner; a leak through a wall crosses its core
+    shrink = 0.75 * world.navgrid.cell
+    walls = np.array(
+        [
+            [b.x0 + shrink, b.y0 + shrink, b.x1 - shrink, b.y1 - shrink]
+            for b in world.scene.boxes
+            if b.kind == "wall"
+        ]
+    )
+    crossing = segments_cross_boxes(np.repeat(start[None], len(ends), 0), pulled, walls)
+    assert m.seen.sum() > 500 and not crossing.any()
+    assert float(length.max()) <= PRESET.camera.max_depth + 0.2
+    assert m.rooms_seen and world.scene.room_at(x, y) in m.rooms_seen
+
+
+def test_frontiers_are_seen_walkable_cells_next_to_unseen():
+    env = ck.ObjectNavEnv(preset=PRESET, split="val")
+    env.reset(seed=5)
+    world = env.world
+    m = EgoMap(world.scene, world.navgrid, 0.88, PRESET.camera.hfov, PRESET.camera.width)
+    m.update(env.frame, env.pose)
+    frontiers = m.frontiers()
+    assert frontiers
+    walk = m.walkable()
+    for f in frontiers:
+        r, c = f.cells.T
+        assert walk[r, c].all()
+        for i, j in f.cells:
+            assert (~m.seen[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2]).any()
+
+
+def test_config_is_recorded_and_changes_behaviour(episodes):
+    env = ck.ObjectNavEnv(preset=PRESET, max_steps=200)
+    lazy = HumanLikeSearcher(replace(SearcherConfig(), look_around_probability=0.0), seed=0)
+    assert lazy.config_dict()["look_around_probability"] == 0.0
+    actions = _run(env, lazy, episodes[0]).actions
+    assert actions[:12] != [TURN_LEFT] * 12
