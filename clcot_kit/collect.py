@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 from clcot_kit import metrics
 from clcot_kit.camera import visible_fraction
 from clcot_kit.config import Preset
-from clcot_kit.demo_files import DemoWriter, load_demos, save_frames
+from clcot_kit.demo_files import DemoSet, DemoWriter, load_demos, save_frames
 from clcot_kit.demos import Demo
 from clcot_kit.env import ObjectNavEnv
 from clcot_kit.episodes import EpisodeRecord, Trajectory, write_atomic
@@ -74,12 +74,13 @@ def raw_tasks(preset: Preset, split: str) -> tuple[list[DemoTask], list[DemoTask
     episodes = sample_episodes(
         preset, scene_ids(preset.splits)[split], per_scene, preset.seed, prefix=f"{split}_"
     )
-    rng = np.random.default_rng([preset.seed, *f"plant-{split}".encode()])
     human, oracle = [], []
-    for k, episode in enumerate(episodes):
+    for episode in episodes:
+        # one generator per episode: planting does not change when episodes are added elsewhere
+        rng = np.random.default_rng([preset.seed, *f"plant-{episode.episode_id}".encode()])
         planted: tuple[str, ...] = ()
         if rng.random() < preset.demos.bad_start_rate:
-            kind = "non_navigable_start" if k % 2 == 0 else "unreachable_start"
+            kind = "non_navigable_start" if rng.random() < 0.5 else "unreachable_start"
             bad = plant_bad_start(get_world(episode.scene_id, preset), episode, kind, rng)
             if bad is not None:
                 episode, planted = bad, (kind,)
@@ -255,6 +256,7 @@ def collect_file(
     demonstrations were collected now."""
     frames_dir = jsonl.parent / "frames" / jsonl.stem
     with DemoWriter(jsonl) as writer:
+        _check_resumable(jsonl, tasks, writer.done_ids)
         todo = [t for t in tasks if t.demo_id not in writer.done_ids]
         jobs = [
             (
@@ -279,6 +281,19 @@ def collect_file(
                     bar.update()
         bar.close()
     return len(todo)
+
+
+def _check_resumable(jsonl: Path, tasks: list[DemoTask], done: set[str]) -> None:
+    """Refuse to resume a file made from other episodes (another preset, seed or config)."""
+    if not done:
+        return
+    wanted = {t.demo_id: t.episode for t in tasks}
+    for demo in DemoSet(jsonl):
+        if demo.demo_id not in wanted or demo.episode != wanted[demo.demo_id]:
+            raise ValueError(
+                f"{jsonl}: demo {demo.demo_id!r} was collected for another episode than this "
+                "preset and seed give (changed config?); delete the folder or use another --out"
+            )
 
 
 def collect_demos(preset: Preset, out: Path) -> dict:
@@ -311,27 +326,37 @@ def task_outcome(demo: Demo, max_steps: int) -> dict:
 
 
 def summarize_raw(preset: Preset, raw: Path) -> dict:
-    """Counts, defect proportions and SR / SPL (task rules, 95% bootstrap intervals) per file."""
+    """Counts, defect proportions and SR / SPL (task rules, 95% bootstrap intervals) per file.
+
+    `<split> (valid starts)` leaves out the episodes whose start was planted bad: the searcher is
+    calibrated on those (the paper's human row is measured on valid episodes too)."""
     summary = {}
     for name in ("train", "val", "oracle_train", "oracle_val"):
         demos = load_demos(raw / f"{name}.jsonl")
         if not demos:
             continue
-        steps = np.array([d.n_steps for d in demos])
-        records = [task_outcome(d, preset.task.max_steps) for d in demos]
-        stats = metrics.summarize(records, metrics=("success", "spl", "soft_spl"), seed=preset.seed)
-        summary[name] = {
-            "demos": len(demos),
-            "failed": sum(not d.success for d in demos),
-            "planted": sum(bool(d.planted) for d in demos),
-            "over_max_steps": int((steps > preset.task.max_steps).sum()),
-            "steps_mean": round(float(steps.mean()), 1),
-            "metrics": {
-                k: [round(m.mean, 4), round(m.low, 4), round(m.high, 4)]
-                for k, m in stats.metrics.items()
-            },
-        }
+        summary[name] = _file_summary(preset, demos)
+        valid = [d for d in demos if not d.planted]
+        if len(valid) < len(demos) and valid:
+            summary[f"{name} (valid starts)"] = _file_summary(preset, valid)
     return summary
+
+
+def _file_summary(preset: Preset, demos: list[Demo]) -> dict:
+    steps = np.array([d.n_steps for d in demos])
+    records = [task_outcome(d, preset.task.max_steps) for d in demos]
+    stats = metrics.summarize(records, metrics=("success", "spl", "soft_spl"), seed=preset.seed)
+    return {
+        "demos": len(demos),
+        "failed": sum(not d.success for d in demos),
+        "planted": sum(bool(d.planted) for d in demos),
+        "over_max_steps": int((steps > preset.task.max_steps).sum()),
+        "steps_mean": round(float(steps.mean()), 1),
+        "metrics": {
+            k: [round(m.mean, 4), round(m.low, 4), round(m.high, 4)]
+            for k, m in stats.metrics.items()
+        },
+    }
 
 
 def demonstrator_table(summary: dict) -> str:

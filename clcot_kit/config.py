@@ -138,9 +138,9 @@ class DemoConfig:
     train_per_scene: int = 24
     """Raw human-like demonstrations per training scene. The paper has ~1,250 (70k / 56); small
     keeps a laptop collection to a few minutes."""
-    val_per_scene: int = 20
-    """Raw demonstrations per validation scene (MP3D-Val has ~200 episodes per scene); 80 on
-    small, enough to tell an SR of 90% from 80%."""
+    val_per_scene: int = 50
+    """Raw demonstrations per validation scene (MP3D-Val has ~200 episodes per scene); 200 on
+    small, so the calibrated SR of the searcher is known to about +-3%."""
     bad_start_rate: float = 0.05
     """Share of raw episodes whose start is planted off the floor graph, as crowd-sourced episode
     files contain: half overlap furniture (not navigable), half stand inside a footprint (cannot

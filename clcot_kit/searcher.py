@@ -87,7 +87,7 @@ class SearcherConfig:
     commit to a direction instead of dithering)."""
     hesitation_rate: float = 0.01
     """Chance per exploring step of a hesitation: a glance aside and back, or down and up."""
-    slow_rate: float = 0.04
+    slow_rate: float = 0.02
     """Chance per episode of a slow, hesitant searcher (a hesitation on half the steps): some
     crowd workers dawdle, which is where the raw set's episodes over 500 steps come from."""
     notice_probability: float = 0.8
@@ -100,7 +100,7 @@ class SearcherConfig:
     closer before they are sure."""
     wander_rate: float = 0.15
     """Chance per exploring step of an aimless step: a turn to a random side and a step forward."""
-    wrong_stop_rate: float = 0.03
+    wrong_stop_rate: float = 0.02
     """Chance per episode of taking a look-alike for the target (and stopping beside it)."""
     recall_after: int = 80
     """Steps after glimpsing a target without noticing it at which the searcher goes back to it

@@ -6,6 +6,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 import clcot_kit as ck
 from clcot_kit.collect import (
@@ -112,3 +113,12 @@ def test_replay_of_a_wrong_recording_is_refused(tmp_path):
     else:
         raise AssertionError("an unfinished recording must be refused")
     assert DemoTask("a", "val", recording.episode, "oracle").planted == ()
+
+
+def test_resuming_a_file_of_other_episodes_is_refused(tmp_path):
+    human, _ = raw_tasks(PRESET, "val")
+    jsonl = tmp_path / "val.jsonl"
+    collect_file(PRESET, human[:2], jsonl, "first", workers=1)
+    other = ck.get_preset("tiny", seed=5)
+    with pytest.raises(ValueError, match="another episode"):
+        collect_file(other, raw_tasks(other, "val")[0], jsonl, "other seed", workers=1)
