@@ -29,7 +29,6 @@ import json
 import multiprocessing as mp
 import os
 import platform
-import re
 import resource
 import tempfile
 import time
@@ -38,14 +37,13 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from results_file import markdown_table, record_section  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
 from clcot_kit.collect import DemoTask, collect_file, raw_tasks  # noqa: E402
 from clcot_kit.config import Preset  # noqa: E402
 from clcot_kit.demo_files import load_frames, save_frames  # noqa: E402
-from clcot_kit.episodes import write_atomic  # noqa: E402
 
-RESULTS = Path(__file__).with_name("RESULTS.md")
 HUMAN_TASKS = 40  # ~25 s per 1-worker measurement on a 2-core machine
 ORACLE_TASKS = 76  # all of small's val oracle tasks: they are short (~40 steps)
 ENV_STEPS = 2000
@@ -233,28 +231,14 @@ def main() -> None:
         f"OMP_NUM_THREADS=1, preset small ({preset.camera.height}x{preset.camera.width} RGB-D), "
         f"1-min load average at start {load_before:.2f}, after {os.getloadavg()[0]:.2f}"
     )
-    table = "\n".join(
-        ["| measure | value |", "| --- | --- |"] + [f"| {k} | {v} |" for k, v in rows]
-    )
+    table = markdown_table(rows)
     section = (
         "## Demonstration throughput (benchmarks/demo_throughput.py)\n\n"
         f"Measured {stamp}.\n\n{table}\n"
     )
     print(section)
     if not args.no_record:
-        _record(section)
-
-
-def _record(section: str) -> None:
-    start, end = "<!-- demo_throughput:start -->", "<!-- demo_throughput:end -->"
-    block = f"{start}\n{section}{end}"
-    text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n\n"
-    if start in text:
-        text = re.sub(re.escape(start) + ".*?" + re.escape(end), lambda _m: block, text, flags=re.S)
-    else:
-        text = text.rstrip() + "\n\n" + block + "\n"
-    write_atomic(RESULTS, text)
-    print(f"recorded in {RESULTS}")
+        record_section("demo_throughput", section)
 
 
 if __name__ == "__main__":

@@ -15,20 +15,17 @@ import argparse
 import datetime
 import os
 import platform
-import re
 import time
 from dataclasses import replace
-from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from results_file import markdown_table, record_section  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
-from clcot_kit.episodes import write_atomic  # noqa: E402
 from clcot_kit.house import generate_house  # noqa: E402
 
-RESULTS = Path(__file__).with_name("RESULTS.md")
 STEPS = 5000
 
 
@@ -114,27 +111,13 @@ def main() -> None:
     ]
     rows += [(k, f"{v:.1f}") for k, v in house_and_geodesic_times().items()]
     stamp = f"{datetime.date.today()}, {platform.machine()}, {os.cpu_count()} cores, 1 thread"
-    table = "\n".join(
-        ["| measure | value |", "| --- | --- |"] + [f"| {k} | {v} |" for k, v in rows]
-    )
+    table = markdown_table(rows)
     section = (
         f"## Simulator throughput (benchmarks/sim_throughput.py)\n\nMeasured {stamp}.\n\n{table}\n"
     )
     print(section)
     if not args.no_record:
-        _record(section)
-
-
-def _record(section: str) -> None:
-    start, end = "<!-- sim_throughput:start -->", "<!-- sim_throughput:end -->"
-    block = f"{start}\n{section}{end}"
-    text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n\n"
-    if start in text:
-        text = re.sub(re.escape(start) + ".*?" + re.escape(end), lambda _m: block, text, flags=re.S)
-    else:
-        text = text.rstrip() + "\n\n" + block + "\n"
-    write_atomic(RESULTS, text)
-    print(f"recorded in {RESULTS}")
+        record_section("sim_throughput", section)
 
 
 if __name__ == "__main__":

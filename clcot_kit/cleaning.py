@@ -120,13 +120,20 @@ def defects(demo: Demo, preset: Preset) -> list[str]:
     found = []
     if not demo.success:
         found.append("failed")
-    if not world.physics.is_free(x, y):
+    if not _on_floor(world, x, y) or not world.physics.is_free(x, y):
         found.append("non_navigable_start")
     if math.isinf(world.distance_to_goal(episode.object_category, x, y)):
         found.append("unreachable_start")
     if demo.n_steps > preset.cleaning.max_steps:
         found.append("over_max_steps")
     return found
+
+
+def _on_floor(world, x: float, y: float) -> bool:
+    """Inside a room or a doorway of the house: outside it nothing overlaps, yet it is no floor."""
+    row, col = world.navgrid.world_to_cell(x, y)
+    h, w = world.navgrid.shape
+    return 0 <= row < h and 0 <= col < w and bool(world.navgrid.inside[row, col])
 
 
 # ---- cleaning ---------------------------------------------------------------------------------

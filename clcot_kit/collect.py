@@ -42,7 +42,7 @@ from clcot_kit.camera import visible_fraction
 from clcot_kit.config import Preset
 from clcot_kit.demo_files import DemoSet, DemoWriter, load_demos, save_frames
 from clcot_kit.demos import Demo
-from clcot_kit.env import ObjectNavEnv
+from clcot_kit.env import STOP, ObjectNavEnv
 from clcot_kit.episodes import EpisodeRecord, Trajectory, write_atomic
 from clcot_kit.house import scene_ids
 from clcot_kit.oracle import ShortestPathOracle
@@ -150,12 +150,19 @@ class ReplayAgent:
         return self.actions[self.step - 1]
 
 
-def run_demo(preset: Preset, task: DemoTask, frames_path: Path | None, agent=None) -> Demo:
+def run_demo(
+    preset: Preset,
+    task: DemoTask,
+    frames_path: Path | None,
+    agent=None,
+    max_steps: int | None = None,
+) -> Demo:
     """Run one demonstration to the end; save its frames to `frames_path` (if given). `agent`
-    defaults to a new `DEMONSTRATORS[task.demonstrator]` seeded with the preset's seed."""
-    key = (preset,)
+    defaults to a new `DEMONSTRATORS[task.demonstrator]` seeded with the preset's seed;
+    `max_steps` to the preset's `demos.raw_max_steps`."""
+    key = (preset, max_steps or preset.demos.raw_max_steps)
     if key not in _ENVS:
-        _ENVS[key] = ObjectNavEnv(preset=preset, max_steps=preset.demos.raw_max_steps)
+        _ENVS[key] = ObjectNavEnv(preset=preset, max_steps=key[1])
     env = _ENVS[key]
     agent = agent or DEMONSTRATORS[task.demonstrator](seed=preset.seed)
     obs, info = env.reset(options={"episode": task.episode, "check_start": not task.planted})
@@ -214,7 +221,10 @@ def demo_from_trajectory(
     frames_dir = Path(frames_dir)
     task = DemoTask(demo_id, "teleop", trajectory.episode, trajectory.agent or "teleop")
     agent = ReplayAgent(trajectory.actions, name=task.demonstrator)
-    demo = run_demo(preset, task, frames_dir / f"{demo_id}.npz", agent=agent)
+    actions = list(trajectory.actions)
+    # a recording cut off by its step limit (no stop at the end) replays to the same length
+    limit = None if actions and actions[-1] == STOP else max(len(actions), 1)
+    demo = run_demo(preset, task, frames_dir / f"{demo_id}.npz", agent=agent, max_steps=limit)
     if demo.actions != list(trajectory.actions):
         raise ValueError(f"{demo_id}: replaying the recording did not reproduce its actions")
     demo.frames["file"] = f"{frames_dir.name}/{demo_id}.npz"
@@ -239,7 +249,13 @@ def _rounded(outcome: dict) -> dict:
 
 def _work(args: tuple[Preset, DemoTask, str, str]) -> dict:
     preset, task, frames_abs, frames_rel = args
-    demo = run_demo(preset, task, Path(frames_abs))
+    try:
+        demo = run_demo(preset, task, Path(frames_abs))
+    except Exception as err:  # name the demo: a worker's traceback alone does not
+        raise ValueError(
+            f"demo {task.demo_id} ({task.episode.scene_id}, find {task.episode.object_category}, "
+            f"{task.demonstrator}) failed: {type(err).__name__}: {err}"
+        ) from err
     demo.frames["file"] = frames_rel
     return demo.to_dict()
 
@@ -256,7 +272,7 @@ def collect_file(
     demonstrations were collected now."""
     frames_dir = jsonl.parent / "frames" / jsonl.stem
     with DemoWriter(jsonl) as writer:
-        _check_resumable(jsonl, tasks, writer.done_ids)
+        _check_resumable(preset, jsonl, tasks, writer.done_ids)
         todo = [t for t in tasks if t.demo_id not in writer.done_ids]
         jobs = [
             (
@@ -283,16 +299,29 @@ def collect_file(
     return len(todo)
 
 
-def _check_resumable(jsonl: Path, tasks: list[DemoTask], done: set[str]) -> None:
-    """Refuse to resume a file made from other episodes (another preset, seed or config)."""
+def _check_resumable(preset: Preset, jsonl: Path, tasks: list[DemoTask], done: set[str]) -> None:
+    """Refuse to resume a file made differently: other episodes, another demonstrator config or
+    seed, another frame size (the file would mix two datasets)."""
     if not done:
         return
-    wanted = {t.demo_id: t.episode for t in tasks}
+    wanted = {t.demo_id: t for t in tasks}
+    stride = preset.demos.frame_stride
+    size = (-(-preset.camera.height // stride), -(-preset.camera.width // stride))
     for demo in DemoSet(jsonl):
-        if demo.demo_id not in wanted or demo.episode != wanted[demo.demo_id]:
+        task = wanted.get(demo.demo_id)
+        made = DEMONSTRATORS[task.demonstrator](seed=preset.seed) if task else None
+        same = (
+            task is not None
+            and demo.episode == task.episode
+            and demo.demonstrator_config == made.config_dict()
+            and demo.seed == preset.seed
+            and (demo.frames is None or (demo.frames["height"], demo.frames["width"]) == size)
+        )
+        if not same:
             raise ValueError(
-                f"{jsonl}: demo {demo.demo_id!r} was collected for another episode than this "
-                "preset and seed give (changed config?); delete the folder or use another --out"
+                f"{jsonl}: demo {demo.demo_id!r} was collected with another episode, "
+                "demonstrator config, seed or frame size than this preset gives (changed "
+                "config?); delete the folder or use another --out"
             )
 
 

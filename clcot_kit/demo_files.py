@@ -255,7 +255,15 @@ class DemoSet:
             raise ValueError(
                 f"{self.path}:{self._index[i][0]}: demo {demo.demo_id!r} has no frames"
             )
-        return load_frames(self.path.parent / demo.frames["file"])
+        rgb, depth = load_frames(self.path.parent / demo.frames["file"])
+        expected = (len(demo.poses), demo.frames["height"], demo.frames["width"])
+        if rgb.shape[:3] != expected:  # a stale file from another run or stride
+            raise ValueError(
+                f"{self.path}:{self._index[i][0]}: demo {demo.demo_id!r} has {expected[0]} poses "
+                f"and {expected[1]}x{expected[2]} frames, but {demo.frames['file']} holds "
+                f"{rgb.shape[0]} frames of {rgb.shape[1]}x{rgb.shape[2]}"
+            )
+        return rgb, depth
 
     def filter(self, predicate: Callable[[Demo], bool]) -> list[Demo]:
         """The demos for which predicate(demo) is true, in file order."""

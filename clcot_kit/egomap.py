@@ -41,7 +41,7 @@ class Frontier:
     centre: tuple[float, float]
     """World x, y of the frontier cell nearest the cluster's mean."""
     room_id: int
-    """Room the frontier opens into (-1 if unknown)."""
+    """Room of the seen floor around the frontier (-1 if none)."""
 
 
 class EgoMap:
@@ -138,15 +138,14 @@ class EgoMap:
         return out
 
     def _room_beyond(self, cells: np.ndarray) -> int:
-        """The room a frontier opens into: most common room under the unseen cells around it."""
+        """The room a frontier belongs to, read from *seen* floor only: the commonest room of
+        the seen cells around it (through a door, the far room's glimpsed floor counts)."""
         h, w = self.seen.shape
         r0, c0 = np.maximum(cells.min(axis=0) - 6, 0)
         r1, c1 = np.minimum(cells.max(axis=0) + 7, (h, w))
-        window = self.room_raster[r0:r1, c0:c1][~self.seen[r0:r1, c0:c1]]
-        window = window[window >= 0]
-        if window.size == 0:
-            return int(self.room_raster[tuple(cells[0])])
-        return int(np.bincount(window).argmax())
+        rooms = self.room_raster[r0:r1, c0:c1][self.seen[r0:r1, c0:c1]]
+        rooms = rooms[rooms >= 0]
+        return int(np.bincount(rooms).argmax()) if rooms.size else -1
 
 
 def _room_raster(scene: Scene, navgrid: NavGrid) -> np.ndarray:

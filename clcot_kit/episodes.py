@@ -186,6 +186,8 @@ def write_atomic(path: str | Path, data: str | bytes) -> Path:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data.encode() if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())  # on disk before the rename: a power cut leaves old or new
         os.chmod(tmp, 0o644)  # mkstemp makes files private; artefacts are meant to be shared
         os.replace(tmp, path)
     except BaseException:

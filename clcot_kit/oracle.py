@@ -16,7 +16,13 @@ from dataclasses import asdict, dataclass
 from clcot_kit.env import MOVE_FORWARD, STOP, TURN_LEFT, ObjectNavEnv
 from clcot_kit.episodes import EpisodeRecord
 from clcot_kit.scene import Box
-from clcot_kit.steering import descend, nearest_point, pitch_towards, turn_towards
+from clcot_kit.steering import (
+    descend,
+    follow_path,
+    nearest_point,
+    pitch_towards,
+    turn_towards,
+)
 
 
 @dataclass(frozen=True)
@@ -28,6 +34,9 @@ class OracleConfig:
     max_goal_actions: int = 8
     """Turns and tilts tried beside the target before stopping anyway (a stop that may fail is
     better than circling until the step limit)."""
+    escape_steps: int = 6
+    """Steps spent following the grid's shortest path after the greedy descent got stuck in a
+    corner, before descending again (fewer and it walks straight back into the corner)."""
 
 
 class ShortestPathOracle:
@@ -44,7 +53,7 @@ class ShortestPathOracle:
 
     def reset(self, episode: EpisodeRecord, env: ObjectNavEnv) -> None:
         self.env = env
-        self.goal_actions = 0
+        self.goal_actions = self.escape_steps = 0
 
     def act(self, obs: dict, info: dict) -> int:
         env = self.env
@@ -54,16 +63,24 @@ class ShortestPathOracle:
         box = self._near_instance()
         if box is not None:
             return self._finish_at(box)
+        field, step = world.goal_field(env.target), env.preset.agent.forward_step
+        turn = math.radians(env.preset.agent.turn_angle)
+        if self.escape_steps > 0:  # keep to the grid's path for a few steps, then descend again
+            self.escape_steps -= 1
+            return follow_path(world.navgrid, world.physics, field, pose, step, turn)
         action = descend(
             world.navgrid,
             world.physics,
-            world.goal_field(env.target),
+            field,
             pose,
-            step=env.preset.agent.forward_step,
-            turn=math.radians(env.preset.agent.turn_angle),
+            step,
+            math.radians(env.preset.agent.turn_angle),
         )
         if action is not None:
             return action
+        if env.distance_to_goal > 0.3:  # stuck in a corner far from the goal: follow the path
+            self.escape_steps = self.config.escape_steps
+            return follow_path(world.navgrid, world.physics, field, pose, step, turn)
         # At the field's bottom but not near enough (grid vs exact distance): edge closer.
         box = min(world.targets(env.target), key=lambda b: b.distance_to(*pose[:2]))
         return turn_towards(pose, nearest_point(box, *pose[:2])) or MOVE_FORWARD

@@ -140,8 +140,9 @@ class HumanLikeSearcher:
             preset.camera.width,
         )  # fmt: skip
         self.queue: deque[int] = deque()
+        self.full_turn = round(360 / preset.agent.turn_angle)  # turns in a look-around
         if self.rng.random() < cfg.look_around_probability:
-            self.queue.extend([TURN_LEFT] * 12)
+            self.queue.extend([TURN_LEFT] * self.full_turn)
         self.confused = self.rng.random() < cfg.wrong_stop_rate
         self.hesitation = 0.5 if self.rng.random() < cfg.slow_rate else cfg.hesitation_rate
         self.goal_instance: int | None = None
@@ -154,6 +155,8 @@ class HumanLikeSearcher:
         self.rooms_entered: set[int] = set()
         self.room_visit: np.ndarray | None = None  # field to the middle of a room being checked
         self.glimpsed: dict[int, int] = {}  # target instance -> step it was first in view
+        self.pending: set[int] = set()  # targets seen with no seen way to them yet
+        self.small_frontiers = False  # True once ordinary frontiers ran out
         self.steps = 0
         self.room_noise: dict[int, float] = {}
         self.visited = np.zeros(world.navgrid.shape, bool)  # (H, W) frontier spots already reached
@@ -163,6 +166,7 @@ class HumanLikeSearcher:
         env = self.env
         self.steps += 1
         self._recall()
+        self._retry_pending()
         self.map.update(env.frame, env.pose)
         self._notice()
         if self.queue:
@@ -215,7 +219,8 @@ class HumanLikeSearcher:
         if self.goal_instance is not None:
             return
         for iid, step in self.glimpsed.items():
-            if iid not in self.given_up and self.steps - step >= self.config.recall_after:
+            recall = self.steps - step >= self.config.recall_after
+            if recall and iid not in self.given_up and iid not in self.pending:
                 self.goal_instance, self.field, self.goal_actions = iid, None, 0
                 return
 
@@ -226,8 +231,8 @@ class HumanLikeSearcher:
         edge = box.distance_to(x, y) - env.preset.agent.radius
         if self.field is None:
             self.field = self._instance_field(box)
-            if self.field is None:  # cannot get beside it: forget it, search on
-                self.given_up.add(self.goal_instance)
+            if self.field is None:  # no seen way to it yet: explore towards it, retry later
+                self.pending.add(self.goal_instance)
                 self.goal_instance = None
                 return self._explore()
         if edge < env.preset.task.success_distance - 0.02:
@@ -237,20 +242,32 @@ class HumanLikeSearcher:
         )
         return self._finish_at(box) if action is None else action
 
+    def _retry_pending(self) -> None:
+        """Targets seen with no seen floor leading to them: every few steps, look again."""
+        if not self.pending or self.goal_instance is not None:
+            return
+        if self.steps % self.config.replan_every:
+            return
+        for iid in sorted(self.pending):
+            field = self._instance_field(self.env.world.scene.boxes[iid - 1])
+            if field is not None:
+                self.pending.discard(iid)
+                self.goal_instance, self.field, self.goal_actions = iid, field, 0
+                return
+
     def _instance_field(self, box) -> np.ndarray | None:
-        """Distance field to the spots beside one instance, through seen floor if possible."""
+        """Distance field to the spots beside one instance through seen floor only (plus those
+        spots: the object is in view, so is the floor at its foot, give or take its shadow);
+        None while no seen floor leads there."""
         env = self.env
         reach = env.preset.agent.radius + env.preset.task.success_distance - 0.05
         grid = env.world.navgrid
         goal = grid.view_cells((box.x0, box.y0, box.x1, box.y1), reach)
         if not goal.any():
             return None
-        for allowed in (self.map.seen | goal, None):  # seen floor first, then any floor
-            g = grid if allowed is None else grid.restricted(allowed)
-            field = g.distance_field(goal)
-            if math.isfinite(g.distance_at(field, *env.pose[:2])):
-                return field
-        return None
+        seen_grid = grid.restricted(self.map.seen | goal)
+        field = seen_grid.distance_field(goal)
+        return field if math.isfinite(seen_grid.distance_at(field, *env.pose[:2])) else None
 
     def _finish_at(self, box) -> int:
         env, cfg = self.env, self.config
@@ -289,10 +306,14 @@ class HumanLikeSearcher:
             self._walk_to_room_middle()
 
     def _room_middle_field(self, room: int) -> np.ndarray | None:
-        """Distance field to the seen walkable cells within 0.6 m of the room's middle."""
+        """Distance field to the seen walkable cells within 0.6 m of the middle of the room's
+        seen floor (the searcher knows only the part it has seen)."""
         grid = self.env.world.navgrid
         walk = self.map.walkable()
-        cx, cy = self.env.world.scene.rooms[room].center
+        rows, cols = np.nonzero(walk & (self.map.room_raster == room))
+        if rows.size == 0:
+            return None
+        cx, cy = grid.cell_to_world(float(rows.mean()), float(cols.mean()))
         xs, ys = grid.cell_centres()
         near = (np.abs(xs - cx)[None, :] < 0.6) & (np.abs(ys - cy)[:, None] < 0.6) & walk
         if not near.any():
@@ -310,7 +331,7 @@ class HumanLikeSearcher:
             self.queue.append(action)
             return
         if self.room_visit is not None:  # arrived (or cannot get closer): look around
-            self.queue.extend([TURN_LEFT] * 12)
+            self.queue.extend([TURN_LEFT] * self.full_turn)
         self.room_visit = None
 
     def _explore(self) -> int:
@@ -344,7 +365,7 @@ class HumanLikeSearcher:
         remembered = [
             iid
             for iid, (category, _) in self.map.objects.items()
-            if category == self.target and iid not in self.given_up
+            if category == self.target and iid not in self.given_up and iid not in self.pending
         ]
         if remembered:
             self.goal_instance, self.field, self.goal_actions = remembered[0], None, 0
@@ -356,9 +377,15 @@ class HumanLikeSearcher:
             if self.room_visit is not None:
                 self._walk_to_room_middle()
                 return self.queue.popleft()
+        if self.config.min_frontier_cells > 1 and not self.small_frontiers:
+            # a door seen edge-on leaves only a sliver of frontier: try slivers before giving up
+            self.small_frontiers = True
+            self._choose_frontier(force=True)
+            if self.field is not None:
+                return self._explore()
         if self.rechecks < self.config.give_up_rechecks:
             self.rechecks += 1
-            self.queue.extend([TURN_LEFT] * 11)
+            self.queue.extend([TURN_LEFT] * (self.full_turn - 1))
             return TURN_LEFT
         return STOP  # give up where it stands
 
@@ -374,7 +401,7 @@ class HumanLikeSearcher:
         self.since_plan = 0
         frontiers = [
             f
-            for f in self.map.frontiers(cfg.min_frontier_cells)
+            for f in self.map.frontiers(1 if self.small_frontiers else cfg.min_frontier_cells)
             if not self.visited[f.cells[:, 0], f.cells[:, 1]].all()
         ]
         if not frontiers:
@@ -401,6 +428,12 @@ class HumanLikeSearcher:
 
     def _score(self, frontier, from_here: np.ndarray) -> float:
         path = float(from_here[frontier.cells[:, 0], frontier.cells[:, 1]].min())
+        if self.pending:  # a target in sight: the frontier that leads towards it
+            fx, fy = frontier.centre
+            boxes = self.env.world.scene.boxes
+            gap = min(math.hypot(fx - boxes[i - 1].center[0], fy - boxes[i - 1].center[1])
+                      for i in sorted(self.pending))  # fmt: skip
+            return path + 2.0 * gap
         return self._room_score(path, frontier.room_id)
 
     def _room_score(self, path: float, room: int) -> float:

@@ -51,6 +51,39 @@ def descend(
     return TURN_LEFT if best <= k_turns // 2 else TURN_RIGHT
 
 
+def follow_path(
+    navgrid: NavGrid,
+    physics: AgentPhysics,
+    field: np.ndarray,
+    pose: tuple[float, float, float, float],
+    step: float = 0.25,
+    turn: float = math.radians(30.0),
+    lookahead: float = 0.5,
+) -> int:
+    """The way out when `descend` is stuck (pressed into a corner the 5 cm grid passes but the
+    exact body does not): among the headings whose step is not blocked, the one ending nearest
+    a point of the grid's shortest path `lookahead` metres ahead. The choice depends only on the
+    position, so turning towards it never flips back and forth."""
+    x, y, heading, _ = pose
+    path = navgrid.shortest_path(field, x, y)
+    ahead = [p for p in path if math.hypot(p[0] - x, p[1] - y) >= lookahead]
+    if not ahead:
+        return TURN_LEFT
+    gx, gy = ahead[0]
+    k_turns = int(round(2 * math.pi / turn))
+    best, best_gap = None, math.inf
+    for k in range(k_turns):
+        nx, ny, _ = physics.move(x, y, heading + k * turn, step)
+        gap = math.hypot(gx - nx, gy - ny)
+        if math.hypot(nx - x, ny - y) > 0.5 * step and gap < best_gap:
+            best, best_gap = k, gap
+    if best is None:
+        return TURN_LEFT  # boxed in on every side: nothing better to try
+    if best == 0:
+        return MOVE_FORWARD
+    return TURN_LEFT if best <= k_turns // 2 else TURN_RIGHT
+
+
 def turn_towards(
     pose: tuple[float, float, float, float],
     point: tuple[float, float],

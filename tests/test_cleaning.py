@@ -328,9 +328,10 @@ def write_raw(root, raw_sets):
     train, val = raw_sets
     raw_dir = root / "demos" / "raw"
     rel = f"frames/train/{train[0].demo_id}.npz"
-    rgb = np.arange(2 * 4 * 4 * 3, dtype=np.uint8).reshape(2, 4, 4, 3)
-    save_frames(raw_dir / rel, rgb, np.full((2, 4, 4), 1.5, np.float32))
-    framed = replace(train[0], frames={"file": rel, "count": 2, "height": 4, "width": 4})
+    t = len(train[0].poses)  # one frame per pose, as collection writes them
+    rgb = (np.arange(t * 4 * 4 * 3) % 256).astype(np.uint8).reshape(t, 4, 4, 3)
+    save_frames(raw_dir / rel, rgb, np.full((t, 4, 4), 1.5, np.float32))
+    framed = replace(train[0], frames={"file": rel, "count": t, "height": 4, "width": 4})
     save_demos(raw_dir / "train.jsonl", [framed, *train[1:]])
     save_demos(raw_dir / "val.jsonl", val)
 
@@ -363,7 +364,7 @@ def test_run_cleaning_writes_identical_bytes_and_valid_frames(tmp_path, raw_sets
     cleaned = DemoSet(tmp_path / "a/demos/clean/hd70k.jsonl")
     framed = next(i for i in range(len(cleaned)) if cleaned[i].frames is not None)
     rgb, depth = cleaned.frames(framed)
-    assert rgb.shape == (2, 4, 4, 3) and depth[0, 0, 0] == pytest.approx(1.5, abs=1e-3)
+    assert rgb.shape[1:] == (4, 4, 3) and depth[0, 0, 0] == pytest.approx(1.5, abs=1e-3)
 
 
 def test_run_cleaning_names_a_corrupted_raw_line(tmp_path, raw_sets):
@@ -373,3 +374,22 @@ def test_run_cleaning_names_a_corrupted_raw_line(tmp_path, raw_sets):
     path.write_text("".join(lines[:2] + ['{"demo_id": 3}\n'] + lines[2:]))
     with pytest.raises(ValueError, match="train.jsonl:3"):
         run_cleaning(TINY, tmp_path)
+
+
+def test_a_start_outside_the_house_is_not_navigable():
+    preset = get_preset("tiny")
+    demo = _outside_demo(preset)
+    assert "non_navigable_start" in defects(demo, preset)
+
+
+def _outside_demo(preset):
+    world = get_world("house_000", preset)
+    good = world.sample_episode(world.reachable_categories()[0], np.random.default_rng(0), "out")
+    far = replace(good, start_position=(world.scene.width + 5.0, -5.0), geodesic_distance=-1.0)
+    return Demo(
+        demo_id="out", split="train", episode=far, demonstrator="human_like",
+        demonstrator_config={}, seed=0, actions=[0], poses=[(0, 0, 0, 0)] * 2,
+        distances=[math.inf] * 2, target_visible=[0.0] * 2, success_if_stop=[False] * 2,
+        outcome={"success": False, "spl": 0.0, "soft_spl": 0.0, "distance_to_goal": math.inf,
+                 "path_length": 0.0, "collisions": 0, "steps": 1},
+    )  # fmt: skip

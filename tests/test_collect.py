@@ -10,7 +10,6 @@ import pytest
 
 import clcot_kit as ck
 from clcot_kit.collect import (
-    DemoTask,
     add_demos,
     collect_file,
     demo_from_trajectory,
@@ -38,7 +37,8 @@ def test_workers_and_resume_give_identical_files(tmp_path):
     fifth = serial.read_text().splitlines()[4]
     with open(resumed, "a") as f:
         f.write(fifth[: len(fifth) // 2])
-    assert collect_file(PRESET, human, resumed, "resumed", workers=2) == len(human) - 4
+    with pytest.warns(UserWarning, match="removed a partial line"):
+        assert collect_file(PRESET, human, resumed, "resumed", workers=2) == len(human) - 4
     assert _bytes(serial.parent) == _bytes(resumed.parent)
     assert collect_file(PRESET, human, resumed, "again", workers=1) == 0  # nothing left to do
 
@@ -101,18 +101,15 @@ def test_teleop_recording_becomes_a_demo(tmp_path):
     assert len(rgb) == 8 and np.array_equal(ds[0].poses, demo.poses)
 
 
-def test_replay_of_a_wrong_recording_is_refused(tmp_path):
+def test_replay_that_does_not_reproduce_the_recording_is_refused(tmp_path):
     env = ck.ObjectNavEnv(preset=PRESET, split="val", max_steps=PRESET.demos.raw_max_steps)
     pad = Teleop(env, seed=4)
-    pad.press(1)  # not over yet: replaying it cannot finish the episode
+    pad.press(1)
+    pad.press(0)  # stop: the episode is over
     recording = ck.Trajectory.load(pad.save(tmp_path / "short.json"))
-    try:
+    recording.actions = [1, 0, 1]  # edited by hand: actions after the stop cannot replay
+    with pytest.raises(ValueError, match="did not reproduce"):
         demo_from_trajectory(recording, PRESET, "short", tmp_path / "frames")
-    except ValueError as err:
-        assert "not over" in str(err)
-    else:
-        raise AssertionError("an unfinished recording must be refused")
-    assert DemoTask("a", "val", recording.episode, "oracle").planted == ()
 
 
 def test_resuming_a_file_of_other_episodes_is_refused(tmp_path):
@@ -122,3 +119,24 @@ def test_resuming_a_file_of_other_episodes_is_refused(tmp_path):
     other = ck.get_preset("tiny", seed=5)
     with pytest.raises(ValueError, match="another episode"):
         collect_file(other, raw_tasks(other, "val")[0], jsonl, "other seed", workers=1)
+
+
+def test_teleop_cut_off_by_its_step_limit_still_converts(tmp_path):
+    env = ck.ObjectNavEnv(preset=PRESET, split="val", max_steps=5)
+    pad = Teleop(env, seed=4)
+    for action in (2, 1, 1, 3, 1):  # the fifth action ends the episode by the limit, no stop
+        pad.press(action)
+    recording = ck.Trajectory.load(pad.save(tmp_path / "cut.json"))
+    demo = demo_from_trajectory(recording, PRESET, "cut", tmp_path / "frames")
+    assert demo.actions == [2, 1, 1, 3, 1] and not demo.success
+
+
+def test_a_failing_worker_names_its_demo(tmp_path, monkeypatch):
+    human, _ = raw_tasks(PRESET, "val")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(ck.collect, "run_demo", broken)
+    with pytest.raises(ValueError, match=f"demo {human[0].demo_id} .*boom"):
+        collect_file(PRESET, human[:2], tmp_path / "val.jsonl", "broken", workers=1)

@@ -57,3 +57,27 @@ def test_turn_towards_picks_the_shorter_way():
     assert turn_towards((0.0, 0.0, 0.0, 0.0), (1.0, 1.0)) == TURN_LEFT
     assert turn_towards((0.0, 0.0, 0.0, 0.0), (1.0, -1.0)) == TURN_RIGHT
     assert turn_towards((0.0, 0.0, 0.0, 0.0), (1.0, 0.1)) is None
+
+
+def test_oracle_gets_out_of_a_corner_the_grid_passes():
+    # Found in a small-preset collection: descending the field pressed the body into a corner
+    # that the 5 cm grid lets through but the exact body does not (971 collisions, no success).
+    preset = ck.get_preset("small")
+    episode = ck.EpisodeRecord(
+        episode_id="train_house_013_0009",
+        preset="small",
+        scene_id="house_013",
+        object_category="clothes",
+        start_position=(3.225, 2.125),
+        start_heading=-2.4992,
+        geodesic_distance=9.4808,
+    )
+    env = ck.ObjectNavEnv(preset=preset)
+    obs, info = env.reset(options={"episode": episode})
+    oracle = ShortestPathOracle()
+    oracle.reset(episode, env)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(oracle.act(obs, info))
+        done = terminated or truncated
+    assert info["success"] and info["collisions"] < 5 and info["steps"] < 100

@@ -23,22 +23,52 @@ def episodes():
     return sample_episodes(PRESET, ck.scene_ids(PRESET.splits)["val"], 3, 0, prefix="t_")
 
 
+class _SeenBoxes:
+    """`scene.boxes` that only answers for objects that have been in a frame so far."""
+
+    def __init__(self, boxes, seen_ids):
+        self._boxes, self._seen = boxes, seen_ids
+
+    def __getitem__(self, i):
+        if i + 1 not in self._seen:
+            raise AssertionError(f"the searcher looked up box {i}, which it has never seen")
+        return self._boxes[i]
+
+
+class _BlindScene:
+    """The house as the searcher may know it: its rooms (their look), its height, and only the
+    objects it has seen. No target positions, no category lists: those raise AttributeError."""
+
+    def __init__(self, scene, seen_ids):
+        self.rooms, self.wall_height, self.width, self.depth = (
+            scene.rooms, scene.wall_height, scene.width, scene.depth,
+        )  # fmt: skip
+        self.boxes = _SeenBoxes(scene.boxes, seen_ids)
+
+
 class _BlindWorld:
-    """What the searcher may use of a world: the house's looks, the grid, the physics. No goal
+    """What the searcher may use of a world: the blind scene, the grid, the physics. No goal
     fields, no distances to the goal: touching them raises AttributeError."""
 
-    def __init__(self, world):
-        self.scene, self.navgrid, self.physics = world.scene, world.navgrid, world.physics
+    def __init__(self, world, seen_ids):
+        self.scene = _BlindScene(world.scene, seen_ids)
+        self.navgrid, self.physics = world.navgrid, world.physics
 
 
 class _BlindEnv:
     def __init__(self, env):
         self._env = env
         self.preset = env.preset
+        self.seen_ids: set[int] = set()
+        self.world = _BlindWorld(env.world, self.seen_ids)
 
-    frame = property(lambda self: self._env.frame)
+    @property
+    def frame(self):
+        frame = self._env.frame
+        self.seen_ids.update(int(i) for i in np.unique(frame.instance))
+        return frame
+
     pose = property(lambda self: self._env.pose)
-    world = property(lambda self: _BlindWorld(self._env.world))
 
 
 def _run(env, agent, episode, blind=False):

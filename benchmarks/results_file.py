@@ -1,0 +1,32 @@
+"""Writing one benchmark's section of benchmarks/RESULTS.md (shared by the benchmark scripts).
+
+Each benchmark owns the block between `<!-- name:start -->` and `<!-- name:end -->`; everything
+else in the file (the notes people write) is left as it is. The file is replaced atomically.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from clcot_kit.episodes import write_atomic
+
+RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
+
+
+def markdown_table(rows: list[tuple[str, str]]) -> str:
+    lines = ["| measure | value |", "| --- | --- |"] + [f"| {k} | {v} |" for k, v in rows]
+    return "\n".join(lines)
+
+
+def record_section(name: str, section: str, path: Path = RESULTS) -> None:
+    """Replace (or append) the `name` block of the results file with `section`."""
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    block = f"{start}\n{section}{end}"
+    text = path.read_text() if path.exists() else "# Benchmark results\n\n"
+    if start in text:
+        text = re.sub(re.escape(start) + ".*?" + re.escape(end), lambda _m: block, text, flags=re.S)
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    write_atomic(path, text)
+    print(f"recorded in {path}")
