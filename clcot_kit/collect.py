@@ -307,13 +307,16 @@ def _check_resumable(preset: Preset, jsonl: Path, tasks: list[DemoTask], done: s
     wanted = {t.demo_id: t for t in tasks}
     stride = preset.demos.frame_stride
     size = (-(-preset.camera.height // stride), -(-preset.camera.width // stride))
+    configs = {  # one per demonstrator, not one per line
+        name: DEMONSTRATORS[name](seed=preset.seed).config_dict()
+        for name in {t.demonstrator for t in tasks}
+    }
     for demo in DemoSet(jsonl):
         task = wanted.get(demo.demo_id)
-        made = DEMONSTRATORS[task.demonstrator](seed=preset.seed) if task else None
         same = (
             task is not None
             and demo.episode == task.episode
-            and demo.demonstrator_config == made.config_dict()
+            and demo.demonstrator_config == configs[task.demonstrator]
             and demo.seed == preset.seed
             and (demo.frames is None or (demo.frames["height"], demo.frames["width"]) == size)
         )

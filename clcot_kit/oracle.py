@@ -13,16 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from clcot_kit.env import MOVE_FORWARD, STOP, TURN_LEFT, ObjectNavEnv
+from clcot_kit.env import MOVE_FORWARD, STOP, ObjectNavEnv
 from clcot_kit.episodes import EpisodeRecord
 from clcot_kit.scene import Box
-from clcot_kit.steering import (
-    descend,
-    follow_path,
-    nearest_point,
-    pitch_towards,
-    turn_towards,
-)
+from clcot_kit.steering import descend, face, follow_path, nearest_point, turn_towards
 
 
 @dataclass(frozen=True)
@@ -104,14 +98,4 @@ class ShortestPathOracle:
         self.goal_actions += 1
         if self.goal_actions > cfg.max_goal_actions:
             return STOP
-        pose, agent = env.pose, env.preset.agent
-        action = turn_towards(pose, box.center, math.radians(cfg.face_tolerance))
-        if action is None:
-            action = pitch_towards(
-                pose,
-                box,
-                env.preset.camera.camera_height,
-                math.radians(agent.max_pitch),
-                math.radians(agent.pitch_step),
-            )
-        return TURN_LEFT if action is None else action
+        return face(env.pose, box, env.preset, math.radians(cfg.face_tolerance))

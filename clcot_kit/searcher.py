@@ -38,7 +38,7 @@ from clcot_kit import layout
 from clcot_kit.egomap import EgoMap
 from clcot_kit.env import LOOK_DOWN, LOOK_UP, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from clcot_kit.episodes import EpisodeRecord
-from clcot_kit.steering import descend, pitch_towards, turn_towards
+from clcot_kit.steering import descend, face
 
 # Look-alikes a person might take for the target at a glance (wrong stops).
 LOOK_ALIKES = {
@@ -237,9 +237,7 @@ class HumanLikeSearcher:
                 return self._explore()
         if edge < env.preset.task.success_distance - 0.02:
             return self._finish_at(box)
-        action = descend(
-            env.world.navgrid, env.world.physics, self.field, env.pose, **self._steps()
-        )
+        action = self._descend(self.field)
         return self._finish_at(box) if action is None else action
 
     def _retry_pending(self) -> None:
@@ -278,14 +276,7 @@ class HumanLikeSearcher:
             or self.goal_actions > cfg.max_goal_actions
         ):
             return STOP
-        agent = env.preset.agent
-        action = turn_towards(env.pose, box.center)
-        if action is None:
-            action = pitch_towards(
-                env.pose, box, env.preset.camera.camera_height,
-                math.radians(agent.max_pitch), math.radians(agent.pitch_step),
-            )  # fmt: skip
-        return TURN_LEFT if action is None else action
+        return face(env.pose, box, env.preset)
 
     # ---- exploring ------------------------------------------------------------------------------
     def _maybe_look_around_room(self) -> None:
@@ -323,10 +314,7 @@ class HumanLikeSearcher:
     def _walk_to_room_middle(self) -> None:
         action = None
         if self.room_visit is not None:
-            action = descend(
-                self.env.world.navgrid, self.env.world.physics, self.room_visit, self.env.pose,
-                **self._steps(),
-            )  # fmt: skip
+            action = self._descend(self.room_visit)
         if action is not None:
             self.queue.append(action)
             return
@@ -341,10 +329,7 @@ class HumanLikeSearcher:
         for _ in range(2):
             if self.field is None:
                 break
-            action = descend(
-                self.env.world.navgrid, self.env.world.physics, self.field, self.env.pose,
-                **self._steps(),
-            )  # fmt: skip
+            action = self._descend(self.field)
             if action is not None:
                 return action
             # Reached the frontier (or cannot get closer): strike the spot off and pick another.
@@ -458,9 +443,13 @@ class HumanLikeSearcher:
         types = list(layout.ROOM_TYPES)
         return float(np.mean([layout.OBJECT_PRIOR.get(t, self.target).probability for t in types]))
 
-    def _steps(self) -> dict:
-        agent = self.env.preset.agent
-        return {"step": agent.forward_step, "turn": math.radians(agent.turn_angle)}
+    def _descend(self, field: np.ndarray) -> int | None:
+        """One step down `field` with this preset's step and turn (clcot_kit.steering)."""
+        world, agent = self.env.world, self.env.preset.agent
+        return descend(
+            world.navgrid, world.physics, field, self.env.pose,
+            agent.forward_step, math.radians(agent.turn_angle),
+        )  # fmt: skip
 
 
 def _grow(mask: np.ndarray, grid) -> np.ndarray:

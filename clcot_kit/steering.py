@@ -16,12 +16,11 @@ import math
 
 import numpy as np
 
+from clcot_kit.config import Preset
 from clcot_kit.env import LOOK_DOWN, LOOK_UP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
 from clcot_kit.geodesic import NavGrid
 from clcot_kit.physics import AgentPhysics
 from clcot_kit.scene import Box
-
-N_HEADINGS = 12  # 360° / 30° turns
 
 
 def descend(
@@ -35,20 +34,15 @@ def descend(
 ) -> int | None:
     """The action that walks down `field` from `pose`, or None if no step along any of the
     reachable headings gets closer (the walker is at the field's bottom, or boxed in)."""
-    x, y, heading, _ = pose
-    here = navgrid.distance_at(field, x, y)
-    k_turns = int(round(2 * math.pi / turn))
-    ends = []
-    for k in range(k_turns):
-        nx, ny, _ = physics.move(x, y, heading + k * turn, step)
-        ends.append(navgrid.distance_at(field, nx, ny))
-    ends = np.array(ends)  # (12,) field value after a step along heading + k * turn
+    here = navgrid.distance_at(field, *pose[:2])
+    steps = step_ends(physics, pose, step, turn)
+    ends = np.array([navgrid.distance_at(field, nx, ny) for nx, ny in steps])  # (12,) after
     best = int(np.argmin(ends))
     if not ends[best] < here - 1e-3:
         return None
     if ends[0] <= ends[best] + slack and ends[0] < here - 1e-3:
         return MOVE_FORWARD
-    return TURN_LEFT if best <= k_turns // 2 else TURN_RIGHT
+    return _turn_for(best, len(steps))
 
 
 def follow_path(
@@ -64,24 +58,36 @@ def follow_path(
     exact body does not): among the headings whose step is not blocked, the one ending nearest
     a point of the grid's shortest path `lookahead` metres ahead. The choice depends only on the
     position, so turning towards it never flips back and forth."""
-    x, y, heading, _ = pose
+    x, y = pose[:2]
     path = navgrid.shortest_path(field, x, y)
     ahead = [p for p in path if math.hypot(p[0] - x, p[1] - y) >= lookahead]
     if not ahead:
         return TURN_LEFT
     gx, gy = ahead[0]
-    k_turns = int(round(2 * math.pi / turn))
+    steps = step_ends(physics, pose, step, turn)
     best, best_gap = None, math.inf
-    for k in range(k_turns):
-        nx, ny, _ = physics.move(x, y, heading + k * turn, step)
+    for k, (nx, ny) in enumerate(steps):
         gap = math.hypot(gx - nx, gy - ny)
         if math.hypot(nx - x, ny - y) > 0.5 * step and gap < best_gap:
             best, best_gap = k, gap
     if best is None:
         return TURN_LEFT  # boxed in on every side: nothing better to try
-    if best == 0:
-        return MOVE_FORWARD
-    return TURN_LEFT if best <= k_turns // 2 else TURN_RIGHT
+    return MOVE_FORWARD if best == 0 else _turn_for(best, len(steps))
+
+
+def step_ends(
+    physics: AgentPhysics, pose: tuple[float, float, float, float], step: float, turn: float
+) -> list[tuple[float, float]]:
+    """Where a step along each reachable heading (heading + k * turn, k = 0, 1, ...) would end;
+    a blocked step ends at contact."""
+    x, y, heading, _ = pose
+    k_turns = int(round(2 * math.pi / turn))
+    return [physics.move(x, y, heading + k * turn, step)[:2] for k in range(k_turns)]
+
+
+def _turn_for(k: int, k_turns: int) -> int:
+    """The turn that brings heading k (of k_turns, counter-clockwise) ahead the shorter way."""
+    return TURN_LEFT if k <= k_turns // 2 else TURN_RIGHT
 
 
 def turn_towards(
@@ -113,6 +119,24 @@ def pitch_towards(
     if abs(wanted - pitch) <= 0.5 * pitch_step + 1e-6:
         return None
     return LOOK_UP if wanted > pitch else LOOK_DOWN
+
+
+def face(
+    pose: tuple[float, float, float, float],
+    box: Box,
+    preset: Preset,
+    tolerance: float = math.radians(15.0),
+) -> int:
+    """Turn to face a box, then tilt towards it; once both are as good as the steps allow,
+    TURN_LEFT (a small look aside: the caller's stop test decides when it is seen)."""
+    agent = preset.agent
+    action = turn_towards(pose, box.center, tolerance)
+    if action is None:
+        action = pitch_towards(
+            pose, box, preset.camera.camera_height,
+            math.radians(agent.max_pitch), math.radians(agent.pitch_step),
+        )  # fmt: skip
+    return TURN_LEFT if action is None else action
 
 
 def nearest_point(box: Box, x: float, y: float) -> tuple[float, float]:
