@@ -35,6 +35,7 @@ bench: $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r benchmarks/requirements.txt
 	$(PY) benchmarks/sim_throughput.py
 	$(PY) benchmarks/demo_throughput.py
+	$(PY) benchmarks/annotate_throughput.py
 
 lab: $(STAMP)
 	$(VENV)/bin/jupyter lab notebooks/

@@ -11,14 +11,37 @@ act in); episodes (records, trajectories); env (the gymnasium task); metrics (SR
 agents (simple policies and rollouts); viz, raster (pictures); widgets (episode player, teleop);
 steering, egomap, searcher, oracle (the demonstrators); demos, demo_files (demonstrations and
 their files); collect (raw
-collection); cleaning (paper §IV-A, Table I); pipeline (the stages of `python -m clcot_kit`).
+collection); cleaning (paper §IV-A, Table I); prompts (H-CoT templates, parsers), detector
+(simulated VLM detector), knowledge (room/object association sources), planner (L2 suggestions),
+confidence (closed-loop score and loss weight), annotate (the hidden H-CoT pass), qa (sample
+records and files), qa_datasets (the annotate stage), qa_eval, qa_viz (measuring and picturing
+annotations), hf_backend (a local transformers model as answerer; imported on demand, it loads
+torch); pipeline (the stages of `python -m clcot_kit`).
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
 
-from clcot_kit import cleaning, collect, demo_files, demos, layout, metrics, pipeline
+from clcot_kit import (
+    annotate,
+    cleaning,
+    collect,
+    confidence,
+    demo_files,
+    demos,
+    detector,
+    knowledge,
+    layout,
+    metrics,
+    pipeline,
+    planner,
+    prompts,
+    qa,
+    qa_datasets,
+    qa_eval,
+    qa_viz,
+)
 from clcot_kit.config import Preset, get_preset
 from clcot_kit.demo_files import DemoSet, load_demos
 from clcot_kit.demos import Demo
@@ -35,6 +58,16 @@ if ENV_ID not in gym.registry:
 
 __all__ = [
     "ACTION_NAMES",
+    "annotate",
+    "confidence",
+    "detector",
+    "knowledge",
+    "planner",
+    "prompts",
+    "qa",
+    "qa_datasets",
+    "qa_eval",
+    "qa_viz",
     "Demo",
     "DemoSet",
     "HumanLikeSearcher",

@@ -17,7 +17,7 @@ from clcot_kit import metrics
 from clcot_kit.agents import RandomAgent, outcome_records, run_episodes
 from clcot_kit.cleaning import run_cleaning
 from clcot_kit.collect import collect_demos
-from clcot_kit.config import Preset
+from clcot_kit.config import ANNOTATE_VARIANTS, Preset
 from clcot_kit.env import ObjectNavEnv
 from clcot_kit.episodes import load_episodes, save_episodes, write_atomic
 from clcot_kit.house import load_scene, scene_ids
@@ -108,6 +108,26 @@ def clean_demos(preset: Preset, out: Path) -> dict:
     return result
 
 
+def annotate(preset: Preset, out: Path, variants: tuple[str, ...] | None = None) -> dict:
+    """H-CoT annotation into QA datasets (clcot_kit.qa_datasets), for the config's variant or the
+    given ones (one hidden pass serves them all)."""
+    from clcot_kit.qa_datasets import run_annotation
+
+    if not (out / "demos" / "clean").exists():
+        raise ValueError(
+            f"no cleaned demonstrations in {out / 'demos' / 'clean'}; run "
+            f"`python -m clcot_kit clean --preset {preset.name}` first"
+        )
+    return run_annotation(preset, out, variants)
+
+
+def export(preset: Preset, out: Path, variant: str = "hcot", dataset: str | None = None) -> Path:
+    """One annotated dataset as InternVL chat JSONL (checked), next to the variant's samples."""
+    from clcot_kit.qa_datasets import export_dataset
+
+    return export_dataset(preset, out, variant, dataset or preset.annotate.export_dataset)
+
+
 def reproduce(preset: Preset, out: Path) -> dict:
     """Every stage of this release, in order."""
     return {
@@ -116,6 +136,7 @@ def reproduce(preset: Preset, out: Path) -> dict:
         "random_agent": evaluate_random_agent(preset, out),
         "demos": build_demos(preset, out),
         "clean": clean_demos(preset, out),
+        "annotate": annotate(preset, out, ANNOTATE_VARIANTS),
     }
 
 

@@ -48,3 +48,15 @@ def test_bad_values_are_named(section, field, value, message):
 def test_unknown_override_is_named():
     with pytest.raises(ValueError, match="unknown preset field"):
         get_preset("tiny", colour="red")
+
+
+def test_annotation_configs_are_checked_by_name():
+    base = get_preset("tiny")
+    with pytest.raises(ValueError, match=r"annotate.p2 = 'gpt' is not allowed \(one of"):
+        get_preset("tiny", annotate=replace(base.annotate, p2="gpt"))
+    with pytest.raises(ValueError, match=r"confidence.beta = 2 is not allowed"):
+        get_preset("tiny", confidence=replace(base.confidence, beta=2))
+    with pytest.raises(ValueError, match="export_dataset = 'val' is not one of"):
+        get_preset("tiny", annotate=replace(base.annotate, export_dataset="val"))
+    with pytest.raises(ValueError, match="DetectorConfig.miss_far must be in"):
+        replace(base.detector, miss_far=1.5)
