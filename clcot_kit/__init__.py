@@ -10,13 +10,13 @@ paths); physics (pymunk agent); camera, camera_kernels (RGB-D renderer); world (
 act in); episodes (records, trajectories); env (the gymnasium task); metrics (SR, SPL, SoftSPL);
 agents (simple policies and rollouts); viz, raster (pictures); widgets (episode player, teleop);
 steering, egomap, searcher, oracle (the demonstrators); demos, demo_files (demonstrations and
-their files); collect (raw
-collection); cleaning (paper §IV-A, Table I); prompts (H-CoT templates, parsers), detector
-(simulated VLM detector), knowledge (room/object association sources), planner (L2 suggestions),
-confidence (closed-loop score and loss weight), annotate (the hidden H-CoT pass), qa (sample
-records and files), qa_datasets (the annotate stage), qa_eval, qa_viz (measuring and picturing
-annotations), hf_backend (a local transformers model as answerer; imported on demand, it loads
-torch); pipeline (the stages of `python -m clcot_kit`).
+their files); collect (raw collection); cleaning (paper §IV-A, Table I); prompts (H-CoT templates,
+parsers), detector (simulated VLM detector), knowledge, knowledge_embedding (room/object
+association sources), planner (L2 suggestions), confidence (closed-loop score and loss weight),
+annotate (the hidden H-CoT pass), qa (sample records and files), qa_datasets (the annotate
+stage), qa_eval, qa_viz (measuring and picturing annotations), hf_backend (a local transformers
+model as answerer; imported on demand, it loads torch); pipeline (the stages of
+`python -m clcot_kit`).
 """
 
 from __future__ import annotations

@@ -10,15 +10,11 @@ import time
 import numpy as np
 import pytest
 
-from clcot_kit import knowledge, layout
-from clcot_kit.config import get_preset
+from clcot_kit import knowledge, knowledge_embedding, layout
+from clcot_kit.config import KnowledgeConfig, get_preset
 from clcot_kit.house import scene_ids
-from clcot_kit.knowledge import (
-    CooccurrenceKnowledge,
-    EmbeddingKnowledge,
-    KnowledgeConfig,
-    PriorKnowledge,
-)
+from clcot_kit.knowledge import CooccurrenceKnowledge, PriorKnowledge
+from clcot_kit.knowledge_embedding import EmbeddingKnowledge
 from clcot_kit.scene import OBJECT, Box, Room, Scene
 
 ROOMS = tuple(layout.ROOM_TYPES)
@@ -30,7 +26,7 @@ CATEGORIES = tuple(layout.CATEGORIES)
 def model():
     """The real pretrained model, loaded once for the whole session (offline)."""
     assert os.environ.get("HF_HUB_OFFLINE") == "1"  # conftest sets it: nothing may download
-    return knowledge.load_embedding_model()
+    return knowledge_embedding.load_embedding_model()
 
 
 @pytest.fixture(scope="session")
@@ -266,7 +262,7 @@ def test_embedding_encodes_deterministically_and_keeps_no_model(embedding):
 
 
 def test_embedding_cache_is_written_once_then_read(model, tmp_path, monkeypatch):
-    monkeypatch.setattr(knowledge, "load_embedding_model", lambda: model)
+    monkeypatch.setattr(knowledge_embedding, "load_embedding_model", lambda: model)
     path = tmp_path / "knowledge" / "embedding.json"
     built = EmbeddingKnowledge.cached(path)
     assert json.loads(path.read_text()) == built.tables()
@@ -274,7 +270,7 @@ def test_embedding_cache_is_written_once_then_read(model, tmp_path, monkeypatch)
     def no_model():
         raise AssertionError("the cache should have been read")
 
-    monkeypatch.setattr(knowledge, "load_embedding_model", no_model)
+    monkeypatch.setattr(knowledge_embedding, "load_embedding_model", no_model)
     assert EmbeddingKnowledge.cached(path).tables() == built.tables()
     path.write_text("{not json")
     with pytest.raises(ValueError, match="embedding.json: not valid JSON"):
@@ -282,9 +278,11 @@ def test_embedding_cache_is_written_once_then_read(model, tmp_path, monkeypatch)
 
 
 def test_prompt_agreement_measures_another_wording(model, embedding):
-    default = knowledge.prompt_agreement(model, "a house with a {o}", "a house with a {r}")
+    default = knowledge_embedding.prompt_agreement(
+        model, "a house with a {o}", "a house with a {r}"
+    )
     assert default == knowledge.agreement_with_prior(embedding)
-    bare = knowledge.prompt_agreement(model, "a {o}", "a {r}")
+    bare = knowledge_embedding.prompt_agreement(model, "a {o}", "a {r}")
     assert bare["room_rho"] < default["room_rho"]  # measured 0.28 vs 0.55
 
 
