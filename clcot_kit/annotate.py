@@ -15,9 +15,10 @@ with the human's action, and combined with P1's certainty into the sample's conf
 
 Because the simulator knows the truth, every round is marked right or wrong: P1 against the
 renderer's ground truth (misses of salient objects, false positives, confusions, side errors),
-P2 against the room type the agent stands in, P3 against whether a target instance shares the
-object's room in this house, L1 against whether this room holds a target, and L2 against the
-suggestion the same planner makes from true perception and the generator's prior, unhallucinated.
+P2 against the room type the agent stands in (in a doorway, the nearest room), P3 against
+whether a target instance shares the object's room in this house, L1 against whether this room
+holds a target, and L2 against the suggestion the same planner makes from true perception and
+the generator's prior, unhallucinated.
 
 The hidden pass is always H-CoT; the variant (pure_text, standard_cot, hcot) only decides which of
 its answers the conversation shows. So the three QA datasets of the ablation share steps, images,
@@ -338,12 +339,11 @@ def _arrangement(detections: list[Detection], phrases: dict) -> str:
 def room_text(cats: list[str], room: str, source: KnowledgeSource, phrases: dict) -> str:
     """P2: the room, with the (up to two) seen categories that favour it most as evidence."""
     p = f"{source.room_given_objects(cats)[room]:.2f}"
+    alone = {c: source.room_given_objects([c])[room] for c in set(cats)}  # each on its own
     # sorted names first, then a stable sort by score: ties keep alphabetical order, so the text
     # does not depend on set order (which changes with PYTHONHASHSEED)
-    support = sorted(sorted(set(cats)), key=lambda c: -source.room_given_objects([c])[room])
-    support = [
-        c for c in support if source.room_given_objects([c])[room] > 1 / len(layout.ROOM_TYPES)
-    ]
+    support = sorted(sorted(alone), key=lambda c: -alone[c])
+    support = [c for c in support if alone[c] > 1 / len(layout.ROOM_TYPES)]
     if not support:
         return phrases[("room", "without_evidence")].format(room=room, p=p)
     evidence = " and ".join(f"a {c}" for c in support[:2])

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from clcot_kit.confidence import ALIGNMENTS
+from clcot_kit.demos import _short  # the same shortened repr in every file-checking message
 from clcot_kit.env import ACTION_NAMES
 from clcot_kit.episodes import write_atomic
 from clcot_kit.prompts import VARIANTS
@@ -139,11 +140,6 @@ def _check_conversation(turns: list, where: str) -> None:
     images = sum(t["value"].count("<image>") for t in turns)
     if images != 1:
         raise ValueError(f"{where}: conversation has {images} <image> placeholders; expected 1")
-
-
-def _short(v: object) -> str:
-    text = repr(v)
-    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def error_rates(flags: list[dict]) -> dict[str, float | None]:

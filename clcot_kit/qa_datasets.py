@@ -237,10 +237,8 @@ def auroc(score: np.ndarray, positive: np.ndarray) -> float | None:
     """Area under the ROC curve of `score` for finding the positives (ties count half): the
     chance that a random wrong sample scores above a random right one. None if a class is empty."""
     score, positive = np.asarray(score, float), np.asarray(positive, bool)
-    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
-    if n_pos == 0 or n_neg == 0:
+    if positive.all() or not positive.any():
         return None
-    from scipy.stats import rankdata
+    from sklearn.metrics import roc_auc_score  # imported on use: it takes a second
 
-    ranks = rankdata(score)  # average ranks: ties count half
-    return round(float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg)), 4)
+    return round(float(roc_auc_score(positive, score)), 4)

@@ -74,14 +74,13 @@ def expected_calibration_error(table: dict[str, np.ndarray]) -> float:
 
 
 def roc_points(score: np.ndarray, positive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(false positive rate, true positive rate) at every threshold of `score`, from (0, 0)."""
-    score, positive = np.asarray(score, float), np.asarray(positive, bool)
-    order = np.argsort(-score, kind="stable")
-    s, p = score[order], positive[order]
-    last = np.r_[np.flatnonzero(np.diff(s)), s.size - 1]  # one point per distinct threshold
-    tp, fp = np.cumsum(p)[last], np.cumsum(~p)[last]
-    n_pos, n_neg = max(int(p.sum()), 1), max(int((~p).sum()), 1)
-    return np.r_[0.0, fp / n_neg], np.r_[0.0, tp / n_pos]
+    """(false positive rate, true positive rate) at every threshold of `score`, from (0, 0)
+    (scikit-learn's roc_curve, keeping every point so the curve can be drawn as steps)."""
+    from sklearn.metrics import roc_curve
+
+    fpr, tpr, _ = roc_curve(np.asarray(positive, bool), np.asarray(score, float),
+                            drop_intermediate=False)  # fmt: skip
+    return fpr, tpr
 
 
 def effective_dataset(
