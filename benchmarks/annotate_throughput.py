@@ -32,11 +32,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
 import importlib
 import itertools
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -44,7 +42,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # before torch is imported (by hf_backend, MiniLM)
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # nothing may download
 
-from results_file import markdown_table, record_section  # noqa: E402
+from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
 from clcot_kit import prompts as pr  # noqa: E402
@@ -352,21 +350,13 @@ def main() -> None:
     rows = measure(preset, demos_path)
     edited = sorted(k for k, v in _source_stamp().items() if sources_before.get(k) != v)
     rows.append(("clcot_kit modules edited during the run", ", ".join(edited) or "none"))
-    stamp = (
-        f"{datetime.date.today()}, {platform.machine()}, {os.cpu_count()} cores, "
+    stamp = machine_stamp(
         f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}, preset small "
         f"({preset.camera.height}x{preset.camera.width} RGB-D), best of {REPEATS} passes, "
         f"1-min load average at start {load_before:.2f}, after {os.getloadavg()[0]:.2f}, "
         f"whole script {time.perf_counter() - start:.0f} s"
     )
-    table = markdown_table(rows)
-    section = (
-        "## Annotation throughput (benchmarks/annotate_throughput.py)\n\n"
-        f"Measured {stamp}.\n\n{table}\n"
-    )
-    print(section)
-    if not args.no_record:
-        record_section("annotate_throughput", section)
+    publish("annotate_throughput", "Annotation throughput", stamp, rows, not args.no_record)
 
 
 if __name__ == "__main__":

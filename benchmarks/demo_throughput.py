@@ -24,11 +24,9 @@ the fixed costs a spawned worker pays (spawn + import, building a World) are tim
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import multiprocessing as mp
 import os
-import platform
 import resource
 import tempfile
 import time
@@ -37,7 +35,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from results_file import markdown_table, record_section  # noqa: E402
+from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
 from clcot_kit.collect import DemoTask, collect_file, raw_tasks  # noqa: E402
@@ -226,19 +224,11 @@ def main() -> None:
     rows = measure(preset, args.human, args.oracle)
     edited = sorted(k for k, v in _source_stamp().items() if sources_before.get(k) != v)
     rows.append(("clcot_kit modules edited during the run", ", ".join(edited) or "none"))
-    stamp = (
-        f"{datetime.date.today()}, {platform.machine()}, {os.cpu_count()} cores, "
+    stamp = machine_stamp(
         f"OMP_NUM_THREADS=1, preset small ({preset.camera.height}x{preset.camera.width} RGB-D), "
         f"1-min load average at start {load_before:.2f}, after {os.getloadavg()[0]:.2f}"
     )
-    table = markdown_table(rows)
-    section = (
-        "## Demonstration throughput (benchmarks/demo_throughput.py)\n\n"
-        f"Measured {stamp}.\n\n{table}\n"
-    )
-    print(section)
-    if not args.no_record:
-        record_section("demo_throughput", section)
+    publish("demo_throughput", "Demonstration throughput", stamp, rows, not args.no_record)
 
 
 if __name__ == "__main__":

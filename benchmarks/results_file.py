@@ -6,6 +6,9 @@ else in the file (the notes people write) is left as it is. The file is replaced
 
 from __future__ import annotations
 
+import datetime
+import os
+import platform
 import re
 from pathlib import Path
 
@@ -17,6 +20,20 @@ RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 def markdown_table(rows: list[tuple[str, str]]) -> str:
     lines = ["| measure | value |", "| --- | --- |"] + [f"| {k} | {v} |" for k, v in rows]
     return "\n".join(lines)
+
+
+def machine_stamp(details: str) -> str:
+    """ "<date>, <machine>, <cores> cores, <details>": the first line of every section."""
+    return f"{datetime.date.today()}, {platform.machine()}, {os.cpu_count()} cores, {details}"
+
+
+def publish(name: str, title: str, stamp: str, rows: list[tuple[str, str]], record: bool) -> None:
+    """Print a benchmark's section (title, "Measured <stamp>.", its table) and, if `record`,
+    write it into RESULTS.md as the `name` block."""
+    section = f"## {title} (benchmarks/{name}.py)\n\nMeasured {stamp}.\n\n{markdown_table(rows)}\n"
+    print(section)
+    if record:
+        record_section(name, section)
 
 
 def record_section(name: str, section: str, path: Path = RESULTS) -> None:

@@ -12,16 +12,14 @@ rate, theirs and the ratio. The goal (issue 2) is >= 3,000 steps/s at 128x128 RG
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
-import platform
 import time
 from dataclasses import replace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from results_file import markdown_table, record_section  # noqa: E402
+from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
 from clcot_kit.house import generate_house  # noqa: E402
@@ -110,14 +108,8 @@ def main() -> None:
         ("ratio ours 128x128 / goal of 3,000 steps/s", f"{ours_128 / 3000:.2f}"),
     ]
     rows += [(k, f"{v:.1f}") for k, v in house_and_geodesic_times().items()]
-    stamp = f"{datetime.date.today()}, {platform.machine()}, {os.cpu_count()} cores, 1 thread"
-    table = markdown_table(rows)
-    section = (
-        f"## Simulator throughput (benchmarks/sim_throughput.py)\n\nMeasured {stamp}.\n\n{table}\n"
-    )
-    print(section)
-    if not args.no_record:
-        record_section("sim_throughput", section)
+    stamp = machine_stamp("1 thread")
+    publish("sim_throughput", "Simulator throughput", stamp, rows, not args.no_record)
 
 
 if __name__ == "__main__":
