@@ -3,7 +3,7 @@
     make bench                      # runs this, updates RESULTS.md
     python benchmarks/annotate_throughput.py --no-record
 
-Runs the hidden H-CoT pass (`clcot_kit.qa_datasets.annotate_demo`, one (step, notes) per sample)
+Runs the hidden H-CoT pass (`clcot_kit.hcot.datasets.annotate_demo`, one (step, notes) per sample)
 over the kept steps of the first cleaned HD-70k demonstrations of the `small` preset, once per
 backend, on the same demonstrations and steps, in this process with one thread:
 
@@ -45,15 +45,14 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")  # nothing may download
 from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
-from clcot_kit import prompts as pr  # noqa: E402
-from clcot_kit.annotate import select_steps  # noqa: E402
-from clcot_kit.cleaning import clean  # noqa: E402
-from clcot_kit.collect import collect_file, raw_tasks  # noqa: E402
-from clcot_kit.config import Preset  # noqa: E402
-from clcot_kit.demo_files import load_demos, save_demos  # noqa: E402
-from clcot_kit.demos import Demo  # noqa: E402
-from clcot_kit.detector import ground_truth  # noqa: E402
-from clcot_kit.qa_datasets import (  # noqa: E402
+from clcot_kit.core.config import Preset  # noqa: E402
+from clcot_kit.demos.cleaning import clean  # noqa: E402
+from clcot_kit.demos.collect import collect_file, raw_tasks  # noqa: E402
+from clcot_kit.demos.files import load_demos, save_demos  # noqa: E402
+from clcot_kit.demos.record import Demo  # noqa: E402
+from clcot_kit.hcot import prompts as pr  # noqa: E402
+from clcot_kit.hcot.annotate import select_steps  # noqa: E402
+from clcot_kit.hcot.datasets import (  # noqa: E402
     annotate_demo,
     build_knowledge,
     make_annotator,
@@ -61,7 +60,8 @@ from clcot_kit.qa_datasets import (  # noqa: E402
     png_bytes,
     run_annotation,
 )
-from clcot_kit.world import get_world  # noqa: E402
+from clcot_kit.hcot.detector import ground_truth  # noqa: E402
+from clcot_kit.sim.world import get_world  # noqa: E402
 
 SAMPLES = 400  # kept steps per fast backend: ~1-2 s a pass at ~300 samples/s
 MODEL_SAMPLES = 40  # the transformers backend: 2 answers of up to 48 tokens each per sample
@@ -180,7 +180,7 @@ def one_off_costs(preset: Preset, scratch: Path) -> tuple[dict, dict[str, float]
 
 def time_transformers(preset: Preset, demos: list[Demo], knowledge: dict, scratch: Path) -> dict:
     """The tiny random-weight LM answering P2 and L2 over the first MODEL_SAMPLES samples."""
-    from clcot_kit.hf_backend import save_tiny_causal_lm  # torch loads only here
+    from clcot_kit.hcot.hf_backend import save_tiny_causal_lm  # torch loads only here
 
     start = time.perf_counter()
     folder = save_tiny_causal_lm(scratch / "tiny_lm")

@@ -3,7 +3,8 @@
     make bench                      # runs this, updates RESULTS.md
     python benchmarks/demo_throughput.py --no-record
 
-Collects the first validation tasks of the `small` preset with `clcot_kit.collect.collect_file`,
+Collects the first validation tasks of the `small` preset with
+`clcot_kit.demos.collect.collect_file`,
 exactly as `python -m clcot_kit` does, once with one worker (in this process) and once with one
 worker per core (spawned processes), each into its own temporary folder. A step is one action of
 a demonstration (`Demo.n_steps`), so steps/s is comparable with the simulator's env steps/s.
@@ -38,9 +39,9 @@ import numpy as np  # noqa: E402
 from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
-from clcot_kit.collect import DemoTask, collect_file, raw_tasks  # noqa: E402
-from clcot_kit.config import Preset  # noqa: E402
-from clcot_kit.demo_files import load_frames, save_frames  # noqa: E402
+from clcot_kit.core.config import Preset  # noqa: E402
+from clcot_kit.demos.collect import DemoTask, collect_file, raw_tasks  # noqa: E402
+from clcot_kit.demos.files import load_frames, save_frames  # noqa: E402
 
 HUMAN_TASKS = 40  # ~25 s per 1-worker measurement on a 2-core machine
 ORACLE_TASKS = 76  # all of small's val oracle tasks: they are short (~40 steps)

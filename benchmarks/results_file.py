@@ -12,7 +12,7 @@ import platform
 import re
 from pathlib import Path
 
-from clcot_kit.episodes import write_atomic
+from clcot_kit.core.io import write_atomic
 
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 

@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
-from clcot_kit.house import generate_house  # noqa: E402
+from clcot_kit.sim.house import generate_house  # noqa: E402
 
 STEPS = 5000
 

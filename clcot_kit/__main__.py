@@ -21,7 +21,10 @@ from dataclasses import replace
 from pathlib import Path
 
 from clcot_kit import pipeline
-from clcot_kit.config import ANNOTATE_VARIANTS, PRESETS, get_preset
+from clcot_kit.core.config import PRESETS, Preset, get_preset
+from clcot_kit.core.datasets import TRAINING_KEYS
+from clcot_kit.core.runs import run_dir
+from clcot_kit.hcot.prompts import variant_names
 
 STAGES = {
     "houses": pipeline.build_houses,
@@ -35,7 +38,7 @@ STAGES = {
 }
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m clcot_kit",
         description=__doc__,
@@ -58,41 +61,59 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--variant",
         default=None,
-        choices=(*ANNOTATE_VARIANTS, "all"),
-        help="annotate, export: the conversation template (Table IV's rows); all writes the three "
-        "from one pass (default: the preset's annotate.variant, hcot)",
+        choices=(*variant_names(), "all"),
+        help="annotate, export: the conversation template, one per data/prompts/*.toml with turns "
+        "(Table V's rows); all writes every variant from one pass (default: the preset's "
+        "annotate.variant, hcot)",
     )
     parser.add_argument(
         "--dataset",
         default=None,
-        help="export: the dataset (hd70k, hd50k, hd35k, hd35k_c16; default the preset's "
+        help=f"export: the dataset, one of {', '.join(TRAINING_KEYS)} (default the preset's "
         "annotate.export_dataset)",
     )
     parser.add_argument("--out", default="runs", help="root folder of the outputs (default runs/)")
-    args = parser.parse_args(argv)
-    base = get_preset(args.preset)
-    preset = get_preset(base.name, seed=args.seed, splits=replace(base.splits, seed=args.seed))
-    out = Path(args.out) / (preset.name if args.seed == 0 else f"{preset.name}-seed{args.seed}")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     start = time.perf_counter()
     try:
-        variant = args.variant or preset.annotate.variant
-        variants = ANNOTATE_VARIANTS if variant == "all" else (variant,)
-        if args.stage == "annotate":
-            result = pipeline.annotate(preset, out, variants)
-        elif args.stage == "export":
-            dataset = args.dataset or preset.annotate.export_dataset
-            result = {v: str(pipeline.export(preset, out, v, dataset)) for v in variants}
-        else:
-            result = STAGES[args.stage](preset, out)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+        base = get_preset(args.preset)  # inside the try: a bad $CLCOT_PRESET is one clear line
+        preset = get_preset(base.name, seed=args.seed, splits=replace(base.splits, seed=args.seed))
+        out = run_dir(preset, args.out)
+        result = run_stage(args, preset, out)
+    except (ValueError, NotImplementedError) as err:
+        return _fail(str(err))
+    except OSError as err:  # a read-only folder, a full disk, a file where a folder should be
+        where = f": {err.filename}" if err.filename else ""
+        return _fail(f"{args.stage} could not write its outputs{where} ({err.strerror or err})")
+    except KeyboardInterrupt:
+        return _fail(f"{args.stage} interrupted; rerun the same command to resume", code=130)
     print(json.dumps(result, indent=1))
     print(
         f"[{args.stage} on preset {preset.name}: {time.perf_counter() - start:.1f} s, "
         f"outputs in {out}/]"
     )
     return 0
+
+
+def run_stage(args: argparse.Namespace, preset: Preset, out: Path) -> dict:
+    """Run the stage the arguments name (annotate and export also take --variant, --dataset)."""
+    variant = args.variant or preset.annotate.variant
+    variants = variant_names() if variant == "all" else (variant,)
+    if args.stage == "annotate":
+        return pipeline.annotate(preset, out, variants)
+    if args.stage == "export":
+        dataset = args.dataset or preset.annotate.export_dataset
+        return {v: str(pipeline.export(preset, out, v, dataset)) for v in variants}
+    return STAGES[args.stage](preset, out)
+
+
+def _fail(message: str, code: int = 2) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -13,24 +13,20 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from clcot_kit import metrics
-from clcot_kit.agents import RandomAgent, outcome_records, run_episodes
-from clcot_kit.cleaning import run_cleaning
-from clcot_kit.collect import collect_demos
-from clcot_kit.config import ANNOTATE_VARIANTS, Preset
-from clcot_kit.env import ObjectNavEnv
-from clcot_kit.episodes import load_episodes, save_episodes, write_atomic
-from clcot_kit.house import load_scene, scene_ids
-from clcot_kit.world import sample_episodes
-
-RUNS_DIR = Path(__file__).resolve().parent.parent / "runs"
-
-
-def run_dir(preset: Preset) -> Path:
-    """Where `python -m clcot_kit` writes a preset's outputs (runs/<preset>, or
-    runs/<preset>-seed<N> for another seed): notebooks read and write the same folders."""
-    name = preset.name if preset.seed == 0 else f"{preset.name}-seed{preset.seed}"
-    return RUNS_DIR / name
+from clcot_kit.core.config import Preset
+from clcot_kit.core.io import write_atomic
+from clcot_kit.core.records import load_episodes, save_episodes
+from clcot_kit.core.runs import run_dir, stage_command  # noqa: F401  (ck.pipeline.run_dir)
+from clcot_kit.demos.cleaning import run_cleaning
+from clcot_kit.demos.collect import collect_demos
+from clcot_kit.hcot.datasets import export_dataset, run_annotation
+from clcot_kit.hcot.prompts import variant_names
+from clcot_kit.sim import metrics
+from clcot_kit.sim.agents import RandomAgent, outcome_records, run_episodes
+from clcot_kit.sim.env import ObjectNavEnv
+from clcot_kit.sim.house import load_scene, scene_ids
+from clcot_kit.sim.viz import plot_topdown
+from clcot_kit.sim.world import sample_episodes
 
 
 def build_houses(preset: Preset, out: Path) -> dict:
@@ -92,16 +88,16 @@ def evaluate_random_agent(preset: Preset, out: Path) -> dict:
 
 
 def build_demos(preset: Preset, out: Path) -> dict:
-    """Raw human-like and oracle demonstrations (clcot_kit.collect), resumable."""
+    """Raw human-like and oracle demonstrations (clcot_kit.demos.collect), resumable."""
     return collect_demos(preset, out)
 
 
 def clean_demos(preset: Preset, out: Path) -> dict:
-    """The paper's cleaning and the Table I analogue (clcot_kit.cleaning)."""
+    """The paper's cleaning and the Table I analogue (clcot_kit.demos.cleaning)."""
     if not (out / "demos" / "raw" / "train.jsonl").exists():
         raise ValueError(
             f"no raw demonstrations in {out / 'demos' / 'raw'}; run "
-            f"`python -m clcot_kit demos --preset {preset.name}` first"
+            f"`{stage_command('demos', preset, out)}` first"
         )
     result = run_cleaning(preset, out)
     print((out / "demos" / "clean" / "table_one.md").read_text())
@@ -109,22 +105,18 @@ def clean_demos(preset: Preset, out: Path) -> dict:
 
 
 def annotate(preset: Preset, out: Path, variants: tuple[str, ...] | None = None) -> dict:
-    """H-CoT annotation into QA datasets (clcot_kit.qa_datasets), for the config's variant or the
+    """H-CoT annotation into QA datasets (clcot_kit.hcot.datasets), for the config's variant or the
     given ones (one hidden pass serves them all)."""
-    from clcot_kit.qa_datasets import run_annotation
-
     if not (out / "demos" / "clean").exists():
         raise ValueError(
             f"no cleaned demonstrations in {out / 'demos' / 'clean'}; run "
-            f"`python -m clcot_kit clean --preset {preset.name}` first"
+            f"`{stage_command('clean', preset, out)}` first"
         )
     return run_annotation(preset, out, variants)
 
 
 def export(preset: Preset, out: Path, variant: str = "hcot", dataset: str | None = None) -> Path:
     """One annotated dataset as InternVL chat JSONL (checked), next to the variant's samples."""
-    from clcot_kit.qa_datasets import export_dataset
-
     return export_dataset(preset, out, variant, dataset or preset.annotate.export_dataset)
 
 
@@ -136,7 +128,7 @@ def reproduce(preset: Preset, out: Path) -> dict:
         "random_agent": evaluate_random_agent(preset, out),
         "demos": build_demos(preset, out),
         "clean": clean_demos(preset, out),
-        "annotate": annotate(preset, out, ANNOTATE_VARIANTS),
+        "annotate": annotate(preset, out, variant_names()),
     }
 
 
@@ -146,10 +138,8 @@ def _save_summary(path: Path, summary: dict) -> None:
 
 def _save_contact_sheet(scenes, ids: dict, path: Path) -> None:
     # A bare Figure (no pyplot): saving a sheet must not switch the caller's backend or leave
-    # figures open in a notebook.
+    # figures open in a notebook. Imported here: `import clcot_kit` does not load matplotlib.
     from matplotlib.figure import Figure
-
-    from clcot_kit.viz import plot_topdown
 
     cols = min(6, len(scenes))
     rows = -(-len(scenes) // cols)

@@ -9,9 +9,16 @@ import sys
 import numpy as np
 import pytest
 
-from clcot_kit.camera import CEILING_COLOR, FACE_SHADE, FACE_TOP, Camera, Frame, visible_fraction
-from clcot_kit.config import CameraConfig
-from clcot_kit.scene import Box, Room, Scene
+from clcot_kit.core.config import CameraConfig
+from clcot_kit.sim.camera import (
+    CEILING_COLOR,
+    FACE_SHADE,
+    FACE_TOP,
+    Camera,
+    Frame,
+    visible_fraction,
+)
+from clcot_kit.sim.scene import Box, Room, Scene
 
 WALL_RGB = (200, 60, 60)
 FLOOR_RGB = (40, 80, 200)
@@ -283,6 +290,6 @@ def test_render_into_rejects_a_frame_of_the_wrong_shape():
 
 def test_import_does_not_load_numba():
     # numba costs ~0.4 s to import; the kernels import it lazily on the first render
-    code = "import sys, clcot_kit.camera; print('numba' in sys.modules)"
+    code = "import sys, clcot_kit.sim.camera; print('numba' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

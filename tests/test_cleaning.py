@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 from dataclasses import replace
@@ -10,24 +11,17 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import clcot_kit.cleaning as cleaning
-from clcot_kit.cleaning import (
-    PAPER_TABLE_ONE,
-    build_datasets,
-    check_leakage,
-    clean,
-    defects,
-    format_table_one,
-    run_cleaning,
-    scene_type,
-    table_one,
-)
-from clcot_kit.config import get_preset
-from clcot_kit.demo_files import DemoSet, save_demos, save_frames
-from clcot_kit.demos import Demo
-from clcot_kit.episodes import EpisodeRecord
-from clcot_kit.layout import SEEN_CATEGORIES, UNSEEN_CATEGORIES
-from clcot_kit.world import get_world
+import clcot_kit.demos.cleaning as cleaning
+import clcot_kit.demos.table_one as table_module
+from clcot_kit.core.config import get_preset
+from clcot_kit.core.datasets import DATASETS, dataset
+from clcot_kit.core.layout import SEEN_CATEGORIES, UNSEEN_CATEGORIES
+from clcot_kit.core.records import EpisodeRecord
+from clcot_kit.demos.cleaning import build_datasets, clean, defects, run_cleaning, scene_type
+from clcot_kit.demos.files import DemoSet, save_demos, save_frames
+from clcot_kit.demos.record import Demo
+from clcot_kit.demos.table_one import check_leakage, format_table_one, table_one
+from clcot_kit.sim.world import get_world
 
 TINY = get_preset("tiny")
 HOUSE = "house_000"
@@ -304,7 +298,7 @@ def test_table_one_rows_match_the_sets_and_show_the_paper(raw_sets):
         assert row["dataset"] == ds.name
         assert (row["episodes_raw"], row["episodes_cleaned"]) == (len(ds.raw), len(ds.cleaned))
         assert row["targets_cleaned"] == len(ds.targets_cleaned)
-        assert row["paper_scenes"] == PAPER_TABLE_ONE[ds.name]["scenes"]
+        assert row["paper_scenes"] == dataset(ds.name).paper_scenes
     text = format_table_one(rows)
     for number in (
         "70,176 (53,827)",
@@ -356,6 +350,8 @@ def test_run_cleaning_writes_identical_bytes_and_valid_frames(tmp_path, raw_sets
     }
     assert summary["cleaned"]["HD-70k"] == len(DemoSet(tmp_path / "a/demos/clean/hd70k.jsonl"))
     assert summary["removed_train"]["failed"] == 1
+    written = json.loads((tmp_path / "a/demos/clean/summary.json").read_text())
+    assert written["files"] == {d.name: f"{d.key}.jsonl" for d in DATASETS}
     run_cleaning(TINY, tmp_path / "a")
     assert clean_bytes(tmp_path / "a") == first
     shutil.copytree(tmp_path / "a/demos/raw", tmp_path / "b/demos/raw")
@@ -365,6 +361,32 @@ def test_run_cleaning_writes_identical_bytes_and_valid_frames(tmp_path, raw_sets
     framed = next(i for i in range(len(cleaned)) if cleaned[i].frames is not None)
     rgb, depth = cleaned.frames(framed)
     assert rgb.shape[1:] == (4, 4, 3) and depth[0, 0, 0] == pytest.approx(1.5, abs=1e-3)
+
+
+def test_rows_come_from_the_spec_table(monkeypatch, raw_sets):
+    sets = build_datasets(*raw_sets, TINY)
+    assert list(sets) == [d.name for d in DATASETS]
+    for row, spec in zip(table_one(sets), DATASETS, strict=True):
+        assert row["cleaned_only"] == (spec.paper_episodes[0] is None)
+        object_row = row["group"] == "Object generalization"
+        assert object_row == (spec.categories != "all")
+    # a row added to the table (unseen targets of the middle subset) is cut like the others
+    extra = replace(dataset("hd35k_c05"), name="HD-50k-C05", key="hd50k_c05", subset=1)
+    monkeypatch.setattr(table_module, "DATASETS", (*DATASETS, extra))
+    sets = build_datasets(*raw_sets, TINY)
+    hd50 = sets["HD-50k"]
+    assert ids(sets["HD-50k-C05"].cleaned) == {
+        d.demo_id for d in hd50.cleaned if d.category in UNSEEN_CATEGORIES
+    }
+    assert sets["HD-50k-C05"].scene_ids == hd50.scene_ids
+
+
+def test_run_cleaning_names_the_command_that_makes_the_raw_files(tmp_path, raw_sets):
+    write_raw(tmp_path / "tiny", raw_sets)
+    (tmp_path / "tiny/demos/raw/val.jsonl").unlink()
+    hint = f"python -m clcot_kit demos --preset tiny --out {tmp_path}"
+    with pytest.raises(ValueError, match=f"val.jsonl; run `{hint}` first"):
+        run_cleaning(TINY, tmp_path / "tiny")
 
 
 def test_run_cleaning_names_a_corrupted_raw_line(tmp_path, raw_sets):

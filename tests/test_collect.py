@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
 
 import clcot_kit as ck
-from clcot_kit.collect import (
+from clcot_kit.demos.collect import (
     add_demos,
     collect_file,
     demo_from_trajectory,
@@ -17,8 +17,9 @@ from clcot_kit.collect import (
     run_demo,
     task_outcome,
 )
-from clcot_kit.demo_files import DemoSet, load_frames
-from clcot_kit.widgets import Teleop
+from clcot_kit.demos.files import DemoSet, load_frames
+from clcot_kit.demos.rollout import make_demonstrator
+from clcot_kit.sim.widgets import Teleop
 
 PRESET = ck.get_preset("tiny")
 
@@ -75,7 +76,7 @@ def test_demo_records_flags_and_frames(tmp_path):
         rgb.shape == (n, PRESET.camera.height, PRESET.camera.width, 3)
         and depth.shape == rgb.shape[:3]
     )
-    assert demo.demonstrator_config == ck.collect.DEMONSTRATORS["oracle"]().config_dict()
+    assert demo.demonstrator_config == make_demonstrator("oracle", PRESET).config_dict()
 
 
 def test_task_rules_count_a_late_success_as_a_failure():
@@ -137,6 +138,25 @@ def test_a_failing_worker_names_its_demo(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(ck.collect, "run_demo", broken)
+    monkeypatch.setattr(ck.demos.collect, "run_demo", broken)
     with pytest.raises(ValueError, match=f"demo {human[0].demo_id} .*boom"):
         collect_file(PRESET, human[:2], tmp_path / "val.jsonl", "broken", workers=1)
+
+
+def test_the_presets_searcher_config_makes_and_labels_the_demos(tmp_path):
+    human, _ = raw_tasks(PRESET, "val")
+    careful = replace(PRESET, searcher=replace(PRESET.searcher, look_around_probability=1.0))
+    demo = run_demo(careful, human[0], frames_path=None)
+    assert demo.demonstrator_config == asdict(careful.searcher)
+    assert demo.actions[:12] == [2] * 12  # a full look-around first, as the config says
+    jsonl = tmp_path / "val.jsonl"
+    collect_file(PRESET, human[:1], jsonl, "default searcher", workers=1)
+    with pytest.raises(ValueError, match="demonstrator config"):  # a file of another searcher
+        collect_file(careful, human[:2], jsonl, "careful searcher", workers=1)
+
+
+def test_an_unknown_demonstrator_is_named():
+    with pytest.raises(
+        ValueError, match="unknown demonstrator 'robot'; allowed values: human_like"
+    ):
+        make_demonstrator("robot", PRESET)

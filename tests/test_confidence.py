@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from clcot_kit.confidence import alignment, confidence, detection_certainty, weight
-from clcot_kit.config import ConfidenceConfig
-from clcot_kit.env import LOOK_UP, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from clcot_kit.core.config import ConfidenceConfig
+from clcot_kit.hcot.confidence import alignment, confidence, detection_certainty, weight
+from clcot_kit.sim.env import LOOK_UP, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 
 CFG = ConfidenceConfig()
 

@@ -1,10 +1,11 @@
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import pytest
 
-from clcot_kit.config import PRESETS, get_preset
+from clcot_kit.core.config import PRESETS, check_house_config, get_preset
 
 
 def test_presets_differ_only_where_documented():
@@ -45,6 +46,33 @@ def test_bad_values_are_named(section, field, value, message):
         get_preset("tiny", **{section: bad})
 
 
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("min_rooms", 1, "house.min_rooms = 1 is not allowed (>= 2 (the hallway and one room))"),
+        ("door_width", 0.3, "house.door_width = 0.3 is not allowed (> 0.53 m so the agent fits"),
+        ("wall_height", 0.5, "house.wall_height = 0.5 is not allowed (> the agent height 0.88 m)"),
+        ("furniture_fill", float("nan"), "house.furniture_fill = nan must be a finite number"),
+    ],
+)
+def test_house_rules_fail_when_the_preset_is_made(field, value, message):
+    """The house rules live in core (check_house_config), so get_preset fails before any house."""
+    bad = replace(get_preset("tiny").house, **{field: value})
+    with pytest.raises(ValueError) as err:
+        get_preset("tiny", house=bad)
+    assert str(err.value).startswith(message)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check_house_config(bad)
+
+
+def test_house_rules_use_the_presets_agent():
+    agent = replace(get_preset("tiny").agent, radius=0.3)  # needs doors wider than 0.77 m
+    house = replace(get_preset("tiny").house, door_width=0.75)
+    check_house_config(house)  # fine for the default body
+    with pytest.raises(ValueError, match=r"house.door_width = 0.75 is not allowed \(> 0.77 m"):
+        get_preset("tiny", agent=agent, house=house)
+
+
 def test_unknown_override_is_named():
     with pytest.raises(ValueError, match="unknown preset field"):
         get_preset("tiny", colour="red")
@@ -52,8 +80,9 @@ def test_unknown_override_is_named():
 
 def test_annotation_configs_are_checked_by_name():
     base = get_preset("tiny")
-    with pytest.raises(ValueError, match=r"annotate.p2 = 'gpt' is not allowed \(one of"):
-        get_preset("tiny", annotate=replace(base.annotate, p2="gpt"))
+    # answerer and variant names are checked against their registries when annotation starts
+    # (tests/test_answerers.py), so a preset may name an answerer registered later
+    assert get_preset("tiny", annotate=replace(base.annotate, p2="gpt")).annotate.p2 == "gpt"
     with pytest.raises(ValueError, match=r"confidence.beta = 2 is not allowed"):
         get_preset("tiny", confidence=replace(base.confidence, beta=2))
     with pytest.raises(ValueError, match="export_dataset = 'val' is not one of"):

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from test_demos import frame_arrays, make_demo, write_demo_with_frames
 
-from clcot_kit import demos as demos_module
-from clcot_kit.demo_files import (
+from clcot_kit.demos import record as demos_module
+from clcot_kit.demos.files import (
     DemoSet,
     DemoWriter,
     load_demos,

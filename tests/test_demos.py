@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from clcot_kit.demo_files import save_frames
-from clcot_kit.demos import Demo
-from clcot_kit.episodes import EpisodeRecord
+from clcot_kit.core.records import EpisodeRecord
+from clcot_kit.demos.files import save_frames
+from clcot_kit.demos.record import Demo
 
 
 def make_demo(k: int = 0, n_steps: int = 3, frames: dict | None = None) -> Demo:

@@ -7,10 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from clcot_kit import layout
-from clcot_kit.camera import Camera, Frame
-from clcot_kit.config import CameraConfig
-from clcot_kit.detector import (
+from clcot_kit.core import layout
+from clcot_kit.core.config import CameraConfig
+from clcot_kit.hcot.detector import (
     Detection,
     DetectorConfig,
     SimulatedDetector,
@@ -19,7 +18,8 @@ from clcot_kit.detector import (
     load_confusions,
     occluded_fraction,
 )
-from clcot_kit.scene import Box, Room, Scene
+from clcot_kit.sim.camera import Camera, Frame
+from clcot_kit.sim.scene import Box, Room, Scene
 
 PERFECT = DetectorConfig(
     miss_small=0.0, miss_far=0.0, miss_occluded=0.0, confusion_rate=0.0, side_error_rate=0.0,

@@ -9,7 +9,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import clcot_kit as ck
-from clcot_kit.env import LOOK_DOWN, LOOK_UP, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from clcot_kit.core.config import goal_reach
+from clcot_kit.demos.collect import plant_bad_start
+from clcot_kit.sim.env import LOOK_DOWN, LOOK_UP, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 
 TINY = ck.get_preset("tiny")
 
@@ -122,7 +124,7 @@ def test_replay_of_a_record_is_exact(env):
 
 
 def _goal_pose(world, category):
-    reach = world.preset.agent.radius + world.preset.task.success_distance
+    reach = goal_reach(world.preset.agent, world.preset.task)
     mask = world.navgrid.goal_mask(world.scene, category, reach)
     rows, cols = np.nonzero(mask)
     for r, c in zip(rows, cols, strict=True):
@@ -226,10 +228,95 @@ def test_bad_arguments_are_named(env):
     with pytest.raises(ValueError, match="categories"):
         ck.ObjectNavEnv(preset=TINY, categories="some")
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="allowed values 0-5"):
+    with pytest.raises(ValueError, match=r"action must be an int in 0\.\.5 \(stop, .*\), got 6"):
         env.step(6)
     with pytest.raises(ValueError, match="must be an EpisodeRecord or a dict"):
         env.reset(options={"episode": "runs/tiny/episodes/val.jsonl"})
+
+
+@pytest.mark.parametrize(
+    "action, shown",
+    [
+        (0.7, "0.7"),
+        (float("nan"), "nan"),
+        (float("inf"), "inf"),
+        (np.array([1]), "array([1])"),
+        (True, "True"),
+        ("1", "'1'"),
+    ],
+)
+def test_a_non_int_action_is_refused_and_changes_nothing(env, action, shown):
+    env.reset(seed=0)
+    pose = env.pose
+    with pytest.raises(ValueError) as err:
+        env.step(action)
+    names = ", ".join(ck.ACTION_NAMES)
+    assert str(err.value) == f"action must be an int in 0..5 ({names}), got {shown}"
+    assert (env.steps, env.pose, env.over, env.trajectory.actions) == (0, pose, False, [])
+
+
+@pytest.mark.parametrize("action", [1, np.int64(1)])
+def test_int_and_numpy_int_actions_step(env, action):
+    env.reset(seed=0)
+    env.step(action)
+    assert env.steps == 1 and env.trajectory.actions == [1]
+    assert type(env.trajectory.actions[0]) is int  # stored as a plain int: JSON-ready
+
+
+def _planted_start(preset, kind):
+    """A raw episode whose start demo collection planted on furniture (kind as in collect)."""
+    rng = np.random.default_rng(0)
+    for scene_id in ck.scene_ids(preset.splits)["train"]:
+        world = ck.get_world(scene_id, preset)
+        for category in world.reachable_categories():
+            good = world.sample_episode(category, rng, episode_id=f"raw_{scene_id}")
+            planted = plant_bad_start(world, good, kind, rng)
+            if planted is not None:
+                return planted
+    raise AssertionError(f"no {kind} could be planted in the tiny training houses")
+
+
+def test_reward_is_finite_on_an_unreachable_planted_start():
+    """No progress term while a distance is infinite: inf - inf would make every reward NaN."""
+    preset = ck.get_preset("tiny")
+    episode = _planted_start(preset, "unreachable_start")
+    assert episode.geodesic_distance == -1.0
+    env = ck.ObjectNavEnv(preset=preset, max_steps=12)
+    _, info = env.reset(options={"episode": episode, "check_start": False})
+    assert math.isinf(info["distance_to_goal"])
+    rewards = []
+    for action in [1, 2, 1, 3, 1, 1, 4, 5, 1, 2, 1, 1]:
+        _, reward, _, truncated, info = env.step(action)
+        rewards.append(reward)
+    assert truncated and all(math.isfinite(r) for r in rewards)
+    assert rewards == [preset.task.slack_reward] * 12  # stuck on furniture: slack alone
+    assert math.isinf(info["distance_to_goal"]) and info["spl"] == info["soft_spl"] == 0.0
+
+
+def test_reward_counts_progress_only_between_finite_distances(env):
+    env.reset(seed=7)
+    env.distance_to_goal = math.inf  # as if the last pose had been off the grid
+    _, reward, *_ = env.step(MOVE_FORWARD)
+    assert reward == TINY.task.slack_reward and math.isfinite(env.distance_to_goal)
+    before = env.distance_to_goal
+    _, reward, *_ = env.step(MOVE_FORWARD)  # both finite again: progress counts
+    progress = before - env.distance_to_goal
+    assert progress != 0.0 and reward == pytest.approx(progress + TINY.task.slack_reward)
+
+
+def test_checking_an_episode_changes_nothing(env):
+    env.reset(seed=0)
+    running = (env.world, env.episode, env.pose)
+    other_scene = next(s for s in env.scene_pool if s != env.episode.scene_id)
+    other = ck.get_world(other_scene, TINY)
+    record = other.sample_episode(other.reachable_categories()[0], np.random.default_rng(1))
+    world, d0 = env._check_episode(record)
+    assert world is other and d0 == pytest.approx(record.geodesic_distance, abs=0.01)
+    assert (env.world, env.episode, env.pose) == running  # the running episode is untouched
+    with pytest.raises(ValueError, match="geodesic_distance"):
+        env.reset(options={"episode": replace(record, geodesic_distance=99.0)})
+    assert (env.world, env.episode, env.pose) == running  # a refused reset keeps it too
+    env.step(MOVE_FORWARD)  # and it still runs
 
 
 def test_raw_starts_need_check_start_off():
@@ -254,12 +341,11 @@ def test_raw_starts_need_check_start_off():
         env.reset(options={"episode": replace(good, geodesic_distance=-1.0), "check_start": False})
 
 
-def test_standing_under_a_wall_mounted_target_is_not_an_error():
-    preset = ck.get_preset("tiny")
+def _spot_under_a_wall_mounted_object(preset):
+    """(scene id, box, x, y): a free pose whose body reaches under a wall-mounted object."""
     for scene_id in ck.scene_ids(preset.splits)["train"]:
         world = ck.get_world(scene_id, preset)
-        high = [b for b in world.scene.objects if not b.is_obstacle(preset.agent.height)]
-        for box in high:
+        for box in (b for b in world.scene.objects if not b.is_obstacle(preset.agent.height)):
             cx, cy = box.center
             for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
                 for k in range(60):  # walk out of the wall until the body fits
@@ -267,9 +353,26 @@ def test_standing_under_a_wall_mounted_target_is_not_an_error():
                     if world.physics.is_free(x, y):
                         break
                 if world.physics.is_free(x, y) and box.distance_to(x, y) < preset.agent.radius:
-                    env = ck.ObjectNavEnv(preset=preset, scenes=[scene_id])
-                    env.reset(seed=0)
-                    env.target, env.pose = box.category, (x, y, 0.0, 0.0)
-                    env.would_succeed()  # the body reaches under the object: edge clamped to 0
-                    return
-    pytest.skip("no free spot under a wall-mounted object in the tiny houses")
+                    return scene_id, box, x, y
+    return None
+
+
+def test_standing_under_a_wall_mounted_target_can_succeed():
+    preset = ck.get_preset("tiny")
+    spot = _spot_under_a_wall_mounted_object(preset)
+    if spot is None:
+        pytest.skip("no free spot under a wall-mounted object in the tiny houses")
+    scene_id, box, x, y = spot
+    env = ck.ObjectNavEnv(preset=preset, scenes=[scene_id])
+    env.reset(seed=0)
+    facing = math.atan2(box.center[1] - y, box.center[0] - x)
+    up = math.radians(preset.agent.max_pitch)
+    env.target = box.category
+    for heading, pitch, expected in ((facing, up, True), (facing + math.pi, 0.0, False)):
+        env.pose = (x, y, heading, pitch)
+        env.frame = env.world.camera.render(*env.pose)  # what a step to this pose would render
+        seen = ck.sim.camera.visible_fraction(env.frame, [box.box_id + 1])
+        # the body reaches under the object: its edge distance is clamped to 0, so only sight
+        # decides, and looking up at it succeeds while facing away does not
+        assert (seen >= preset.task.min_visible_fraction) is expected
+        assert env.would_succeed() is expected

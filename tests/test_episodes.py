@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from clcot_kit.episodes import EpisodeRecord, Trajectory, load_episodes, save_episodes
+from clcot_kit.core.records import EpisodeRecord, Trajectory, load_episodes, save_episodes
 
 RECORD = EpisodeRecord(
     episode_id="val_house_004_0000",

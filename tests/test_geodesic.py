@@ -1,4 +1,4 @@
-"""Tests for clcot_kit.geodesic on hand-built houses with known distances."""
+"""Tests for clcot_kit.sim.geodesic on hand-built houses with known distances."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from clcot_kit.config import AgentConfig, NavConfig
-from clcot_kit.geodesic import NavGrid, segments_cross_boxes
-from clcot_kit.scene import OBJECT, WALL, Box, Door, Room, Scene
+from clcot_kit.core.config import AgentConfig, NavConfig
+from clcot_kit.sim.geodesic import NavGrid, segments_cross_boxes
+from clcot_kit.sim.scene import OBJECT, WALL, Box, Door, Room, Scene
 
 AGENT, NAV = AgentConfig(), NavConfig()
 

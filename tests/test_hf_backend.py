@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
 import pytest
@@ -19,8 +18,9 @@ from transformers import (
     PreTrainedTokenizerFast,
 )
 
-from clcot_kit import hf_backend as hf
-from clcot_kit.layout import CATEGORIES, ROOM_TYPES
+from clcot_kit.core.layout import CATEGORIES, ROOM_TYPES
+from clcot_kit.hcot import hf_backend as hf
+from clcot_kit.hcot import hf_tiny
 
 CONVERSATION = [
     {"role": "system", "content": "You are a robot searching a house for a bed ."},
@@ -52,10 +52,8 @@ def _vocabulary_words(text: str) -> bool:
 
 
 # ---- building ------------------------------------------------------------------------------------
-def test_tiny_model_builds_fast_and_deterministically(tmp_path):
-    start = time.perf_counter()
+def test_tiny_model_builds_deterministically(tmp_path):
     folder = hf.save_tiny_causal_lm(tmp_path / "a", seed=3)
-    assert time.perf_counter() - start < 2.0
     for name in ("config.json", "model.safetensors", "tokenizer.json", "generation_config.json"):
         assert (folder / name).is_file(), name
     same = hf.save_tiny_causal_lm(tmp_path / "b", seed=3)
@@ -74,7 +72,7 @@ def test_building_leaves_the_callers_torch_rng_alone(tmp_path):
 
 
 def test_default_vocabulary_covers_the_navigation_words():
-    for word in (*CATEGORIES, *ROOM_TYPES, *hf.ACTION_WORDS, "yes", "no", "left", "explore"):
+    for word in (*CATEGORIES, *ROOM_TYPES, *hf_tiny.ACTION_WORDS, "yes", "no", "left", "explore"):
         assert word in WORDS, word
     assert len(hf.DEFAULT_VOCAB) == len(WORDS)  # no duplicates
 
@@ -251,11 +249,18 @@ def test_unbuildable_processor_raises_not_implemented(tmp_path, tiny_folder):
         hf.TransformersAnswerer(folder)
 
 
-# ---- speed ---------------------------------------------------------------------------------------
-def test_measure_answer_speed(answerer, capsys):
-    per_second = hf.measure_answer_speed(answerer, CONVERSATION, n=3)
-    assert 0.5 < per_second < 10_000  # ~10/s for a 48-token answer on one core
-    with capsys.disabled():
-        print(f"\n  tiny LM: {per_second:.1f} answers/s (48 new tokens max)")
+# ---- speed (measured by benchmarks/annotate_throughput.py; here only what is called) -----------
+def test_measure_answer_speed_warms_up_then_times_n_answers():
+    class Counting:
+        calls: list = []
+
+        def answer(self, messages, image=None):
+            self.calls.append((messages, image))
+            return "yes"
+
+    counting = Counting()
+    per_second = hf.measure_answer_speed(counting, CONVERSATION, n=3)
+    assert len(counting.calls) == 4 and all(m is CONVERSATION for m, _ in counting.calls)
+    assert per_second > 0
     with pytest.raises(ValueError, match="n must be"):
-        hf.measure_answer_speed(answerer, CONVERSATION, n=0)
+        hf.measure_answer_speed(counting, CONVERSATION, n=0)

@@ -1,4 +1,4 @@
-"""Tests for clcot_kit.house: room counts, determinism, reachability, no overlaps, coverage."""
+"""Tests for clcot_kit.sim.house: room counts, determinism, reachability, no overlaps, coverage."""
 
 from __future__ import annotations
 
@@ -7,23 +7,25 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from clcot_kit import layout
-from clcot_kit.config import AgentConfig, HouseConfig, NavConfig, get_preset
-from clcot_kit.geodesic import NavGrid
-from clcot_kit.house import (
+from clcot_kit.core import layout
+from clcot_kit.core.config import AgentConfig, HouseConfig, NavConfig, get_preset, goal_reach
+from clcot_kit.sim.furnish import approachable
+from clcot_kit.sim.geodesic import NavGrid
+from clcot_kit.sim.house import (
     FEATURE_CYCLE,
-    SQUEEZE,
+    Embodiment,
     featured_categories,
     generate_house,
     load_scene,
     scene_ids,
     scene_seed,
 )
-from clcot_kit.scene import Scene
+from clcot_kit.sim.scene import Scene
 
 TINY, SMALL, PAPER = (get_preset(n) for n in ("tiny", "small", "paper"))
 AGENT, NAV = AgentConfig(), NavConfig()
 REACH = AGENT.radius + 0.2
+SQUEEZE = Embodiment().squeeze
 
 
 @pytest.fixture(scope="module")
@@ -234,6 +236,49 @@ def test_load_scene_is_cached_and_checks_the_id():
     assert a.to_json() == generate_house("house_001", a.seed, TINY.house).to_json()
     with pytest.raises(ValueError, match="'house_006'.*'tiny'.*house_000 ... house_005"):
         load_scene("house_006", TINY)
+
+
+def test_default_embodiment_is_the_default_agent_grid_and_reach():
+    body = Embodiment.of(TINY)
+    assert body == Embodiment() and body.reach == REACH
+    assert SQUEEZE == pytest.approx((2 * AGENT.radius - 0.02, 2 * AGENT.radius + 0.1))
+    assert Embodiment.of(PAPER) == Embodiment.of(SMALL) == body  # their houses are unchanged
+
+
+def _problems_for(scene: Scene, preset) -> list:
+    """What fails the generator's checks for the preset's body: connectivity, far objects."""
+    grid = NavGrid.from_scene(scene, preset.nav, preset.agent)
+    reach = goal_reach(preset.agent, preset.task)
+    far = [b.box_id for b in scene.objects if not approachable(grid, b, reach)]
+    return grid.connectivity_problems(scene) + far
+
+
+def test_houses_are_verified_for_the_presets_body():
+    """A wider agent gets houses made for it: the default houses fail its checks, its own pass."""
+    wide = get_preset("tiny", agent=replace(TINY.agent, radius=0.24))
+    failed = []
+    for scene_id in ("house_001", "house_005"):
+        own, default = load_scene(scene_id, wide), load_scene(scene_id, TINY)
+        assert own is not default and own.seed == default.seed
+        assert _problems_for(own, wide) == [], scene_id
+        failed += _problems_for(default, wide)
+    assert failed  # the default body's houses would not do: the check is not vacuous
+
+
+def test_scene_cache_keys_on_what_the_house_depends_on():
+    strict = get_preset("tiny", task=replace(TINY.task, success_distance=0.1))
+    longer = get_preset("tiny", task=replace(TINY.task, max_steps=20))
+    a = load_scene("house_000", TINY)
+    assert load_scene("house_000", strict) is not a  # the goal reach changed: regenerated
+    assert Embodiment.of(strict).reach == pytest.approx(AGENT.radius + 0.1)
+    assert load_scene("house_000", longer) is a  # the episode length does not shape a house
+
+
+def test_a_preset_whose_agent_cannot_pass_the_doors_fails_early():
+    with pytest.raises(ValueError, match=r"house.door_width = 0.9 is not allowed \(> 0.97 m"):
+        get_preset("tiny", agent=replace(TINY.agent, radius=0.4))
+    with pytest.raises(ValueError, match="house.wall_height = 2.5 .* agent height 3.0 m"):
+        get_preset("tiny", agent=replace(TINY.agent, height=3.0))
 
 
 @pytest.mark.parametrize(

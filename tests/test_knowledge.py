@@ -5,17 +5,18 @@ from __future__ import annotations
 import json
 import math
 import os
-import time
 
 import numpy as np
 import pytest
 
-from clcot_kit import knowledge, knowledge_embedding, layout
-from clcot_kit.config import KnowledgeConfig, get_preset
-from clcot_kit.house import scene_ids
-from clcot_kit.knowledge import CooccurrenceKnowledge, PriorKnowledge
-from clcot_kit.knowledge_embedding import EmbeddingKnowledge
-from clcot_kit.scene import OBJECT, Box, Room, Scene
+from clcot_kit.core import layout
+from clcot_kit.core.config import KnowledgeConfig, get_preset
+from clcot_kit.hcot import knowledge, knowledge_embedding
+from clcot_kit.hcot.answerers import make_knowledge
+from clcot_kit.hcot.knowledge import CooccurrenceKnowledge, PriorKnowledge
+from clcot_kit.hcot.knowledge_embedding import EmbeddingKnowledge
+from clcot_kit.sim.house import scene_ids
+from clcot_kit.sim.scene import OBJECT, Box, Room, Scene
 
 ROOMS = tuple(layout.ROOM_TYPES)
 CATEGORIES = tuple(layout.CATEGORIES)
@@ -249,7 +250,7 @@ def test_embedding_tables_round_trip(embedding, tmp_path):
     path = tmp_path / "knowledge" / "embedding.json"
     path.parent.mkdir()
     path.write_text(json.dumps(tables))
-    cached = knowledge.make_knowledge("embedding", get_preset("tiny"), cache_dir=path.parent)
+    cached = make_knowledge("embedding", get_preset("tiny"), cache_dir=path.parent)
     assert cached.room_given_objects(["bed"]) == embedding.room_given_objects(["bed"])
 
 
@@ -283,7 +284,7 @@ def test_prompt_agreement_measures_another_wording(model, embedding):
     )
     assert default == knowledge.agreement_with_prior(embedding)
     bare = knowledge_embedding.prompt_agreement(model, "a {o}", "a {r}")
-    assert bare["room_rho"] < default["room_rho"]  # measured 0.28 vs 0.55
+    assert bare["room_rho"] < default["room_rho"]  # 0.32 vs 0.55 (knowledge_embedding's table)
 
 
 def test_embedding_cache_refuses_stale_or_broken_tables(embedding):
@@ -315,21 +316,30 @@ def test_embedding_agrees_with_the_prior_better_than_chance(embedding):
 
 
 def test_queries_are_table_lookups(source):
-    start = time.perf_counter()
-    for _ in range(1000):
-        source.target_in_room("bed", "bedroom")
-        source.relevance("cushion", "sofa")
-        source.room_given_objects(["sofa", "tv_monitor"])
-    assert (time.perf_counter() - start) / 1000 < 1e-3  # measured ~35 us for all three
+    # answers come from the four tables, held as plain lists (speed: benchmarks/)
+    bed, cushion, sofa = (layout.CATEGORIES[c].id for c in ("bed", "cushion", "sofa"))
+    assert isinstance(source._presence, list) and isinstance(source._relevance, list)
+    assert source.target_in_room("bed", "bedroom") == source._presence[ROOMS.index("bedroom")][bed]
+    assert source.relevance("cushion", "sofa") == source._relevance[cushion][sofa]
 
 
 # ---- choosing a source --------------------------------------------------------------------------
 def test_make_knowledge_builds_each_source_and_rejects_unknown_names():
     tiny = get_preset("tiny")
-    assert knowledge.make_knowledge("prior", tiny).name == "prior"
-    assert knowledge.make_knowledge("cooccurrence", tiny).name == "cooccurrence"
-    with pytest.raises(ValueError, match="'llm'; allowed values: embedding, cooccurrence, prior"):
-        knowledge.make_knowledge("llm", tiny)
+    assert make_knowledge("prior", tiny).name == "prior"
+    assert make_knowledge("cooccurrence", tiny).name == "cooccurrence"
+    with pytest.raises(ValueError, match="'llm'; allowed values: cooccurrence, embedding, prior$"):
+        make_knowledge("llm", tiny)
+
+
+def test_knowledge_does_not_import_the_embedding_source():
+    import ast
+
+    tree = ast.parse(open(knowledge.__file__, encoding="utf-8").read())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert "clcot_kit.hcot.knowledge_embedding" not in imported
+    assert not any(m and m.startswith("clcot_kit.hcot.answerers") for m in imported)
 
 
 def test_prior_floor_is_checked():

@@ -1,4 +1,4 @@
-"""Tests for clcot_kit.layout: the real data files load, and every broken input is named."""
+"""Tests for clcot_kit.core.layout: the real data files load, and every broken input is named."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clcot_kit import layout
+from clcot_kit.core import layout
 
 HABITAT_IDS = (
     "chair table picture cabinet cushion sofa bed chest_of_drawers plant sink toilet stool towel "
@@ -180,3 +180,24 @@ def test_comments_and_blank_lines_are_skipped(tmp_path):
     path = tmp_path / "rooms.csv"
     path.write_text("# extra comment\n\n" + text.replace("\ngym,", "\n# a comment\n\ngym,"))
     assert layout.load_room_types(path) == layout.ROOM_TYPES
+
+
+@pytest.mark.parametrize("name", ["categories.csv", "rooms.csv"])
+def test_a_byte_order_mark_is_read_as_nothing(tmp_path, name):
+    """Spreadsheet programs save CSV as UTF-8 with a BOM; it must not stick to the first name."""
+    path = tmp_path / name
+    path.write_text((layout.DATA_DIR / name).read_text(), encoding="utf-8-sig")
+    assert path.read_bytes().startswith(b"\xef\xbb\xbf")
+    loaders = {"categories.csv": layout.load_categories, "rooms.csv": layout.load_room_types}
+    default = loaders[name]()
+    assert dict(loaders[name](path).items()) == dict(default.items())
+
+
+def test_a_byte_order_mark_before_the_header_line(tmp_path):
+    """Without the comment lines the BOM sits right before the first column's name."""
+    text = (layout.DATA_DIR / "room_adjacency.csv").read_text()
+    data = [line for line in text.splitlines() if not line.startswith("#")]
+    path = tmp_path / "room_adjacency.csv"
+    path.write_text("\n".join(data) + "\n", encoding="utf-8-sig")
+    assert data[0].startswith("room_a,") and path.read_bytes()[:3] == b"\xef\xbb\xbf"
+    assert layout.load_room_adjacency(path) == layout.ROOM_ADJACENCY

@@ -1,4 +1,4 @@
-"""Tests for clcot_kit.metrics against hand-computed values."""
+"""Tests for clcot_kit.sim.metrics against hand-computed values."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from clcot_kit import metrics
+from clcot_kit.sim import metrics
 
 
 # ---- per-episode measures ---------------------------------------------------------------------

@@ -7,10 +7,10 @@ import math
 import numpy as np
 
 import clcot_kit as ck
-from clcot_kit.env import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
-from clcot_kit.oracle import ShortestPathOracle
-from clcot_kit.steering import descend, turn_towards
-from clcot_kit.world import sample_episodes
+from clcot_kit.demos.oracle import ShortestPathOracle
+from clcot_kit.demos.steering import descend, turn_towards
+from clcot_kit.sim.env import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from clcot_kit.sim.world import sample_episodes
 
 PRESET = ck.get_preset("tiny")
 
@@ -60,24 +60,23 @@ def test_turn_towards_picks_the_shorter_way():
 
 
 def test_oracle_gets_out_of_a_corner_the_grid_passes():
-    # Found in a small-preset collection: descending the field pressed the body into a corner
-    # that the 5 cm grid lets through but the exact body does not (971 collisions, no success).
+    # Found in a small-preset collection (raw demo train_house_013_0009): descending the field
+    # pressed the body into a corner that the 5 cm grid lets through but the exact body does not
+    # (hundreds of collisions, no success). The episode comes from the kit's own sampler, as
+    # collection drew it, and the test checks that it still meets that corner: if the houses or
+    # the sampler change so that it does not, this fails instead of passing without testing.
     preset = ck.get_preset("small")
-    episode = ck.EpisodeRecord(
-        episode_id="train_house_013_0009",
-        preset="small",
-        scene_id="house_013",
-        object_category="clothes",
-        start_position=(3.225, 2.125),
-        start_heading=-2.4992,
-        geodesic_distance=9.4808,
-    )
+    episode = sample_episodes(preset, ["house_013"], 10, preset.seed, prefix="train_")[9]
+    assert episode.episode_id == "train_house_013_0009"
     env = ck.ObjectNavEnv(preset=preset)
     obs, info = env.reset(options={"episode": episode})
     oracle = ShortestPathOracle()
     oracle.reset(episode, env)
-    done = False
+    done, escaped = False, False
     while not done:
-        obs, _, terminated, truncated, info = env.step(oracle.act(obs, info))
+        action = oracle.act(obs, info)
+        escaped |= oracle.escape_steps > 0  # descend got stuck and the path took over
+        obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
+    assert escaped, "the episode no longer meets the corner; pick another stuck start"
     assert info["success"] and info["collisions"] < 5 and info["steps"] < 100

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from clcot_kit.config import AgentConfig
-from clcot_kit.physics import CONTACT_MARGIN, AgentPhysics, is_obstacle
-from clcot_kit.scene import Box, Scene
+from clcot_kit.core.config import AgentConfig
+from clcot_kit.sim.physics import CONTACT_MARGIN, AgentPhysics, is_obstacle
+from clcot_kit.sim.scene import Box, Scene
 
 AGENT = AgentConfig()
 R = AGENT.radius

@@ -51,12 +51,14 @@ def test_bad_episode_file_gives_a_clear_error(tmp_path, capsys):
 
 def test_clean_without_demos_says_what_to_run(tmp_path, capsys):
     assert main(["clean", "--preset", "tiny", "--out", str(tmp_path)]) == 2
-    assert "python -m clcot_kit demos --preset tiny" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    # the hint names --out, so pasting it writes where clean reads
+    assert f"python -m clcot_kit demos --preset tiny --out {tmp_path}" in err
 
 
 def test_annotate_without_cleaned_demos_says_what_to_run(tmp_path, capsys):
     assert main(["annotate", "--preset", "tiny", "--out", str(tmp_path)]) == 2
-    assert "python -m clcot_kit clean --preset tiny" in capsys.readouterr().err
+    assert f"python -m clcot_kit clean --preset tiny --out {tmp_path}" in capsys.readouterr().err
 
 
 def test_demo_and_annotation_stages_alone(tmp_path, capsys):
@@ -78,3 +80,51 @@ def test_demo_and_annotation_stages_alone(tmp_path, capsys):
     )
     assert main(["export", *out, "--variant", "standard_cot", "--dataset", "hd99k"]) == 2
     assert "no dataset 'hd99k'; allowed values: hd70k" in capsys.readouterr().err
+
+
+def test_a_bad_preset_variable_is_one_line_and_exit_2(monkeypatch, capsys):
+    monkeypatch.setenv("CLCOT_PRESET", "huge")
+    assert main(["houses"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: unknown preset 'huge'; allowed values: tiny, small, paper"]
+
+
+def test_a_file_where_the_output_folder_should_be_is_one_line(tmp_path, capsys):
+    (tmp_path / "tiny").write_text("not a folder")
+    assert main(["episodes", "--preset", "tiny", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: episodes could not write its outputs")
+    assert str(tmp_path / "tiny") in err[0]
+
+
+def test_a_stage_not_implemented_is_one_line(monkeypatch, tmp_path, capsys):
+    from clcot_kit import __main__ as cli
+
+    def unfinished(preset, out):
+        raise NotImplementedError("houses: this generator option is not implemented")
+
+    monkeypatch.setitem(cli.STAGES, "houses", unfinished)
+    assert main(["houses", "--preset", "tiny", "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err == ("error: houses: this generator option is not implemented\n")
+
+
+def test_rerun_hints_add_seed_and_out_only_when_needed(tmp_path):
+    from clcot_kit.core.config import get_preset
+    from clcot_kit.core.runs import run_dir, stage_command
+
+    tiny = get_preset("tiny")
+    assert stage_command("clean", tiny, run_dir(tiny)) == "python -m clcot_kit clean --preset tiny"
+    seeded = get_preset("tiny", seed=3)
+    hint = stage_command("demos", seeded, run_dir(seeded, tmp_path))
+    assert hint == f"python -m clcot_kit demos --preset tiny --seed 3 --out {tmp_path}"
+
+
+def test_a_loader_with_only_a_folder_still_names_the_full_command(tmp_path):
+    import pytest
+
+    from clcot_kit.hcot.qa import load_dataset
+
+    with pytest.raises(ValueError) as err:
+        load_dataset(tmp_path / "tiny-seed2" / "qa", "hcot", "hd70k")
+    hint = f"python -m clcot_kit annotate --preset tiny --seed 2 --out {tmp_path}"
+    assert hint in str(err.value)

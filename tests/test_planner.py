@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from clcot_kit.config import PlannerConfig
-from clcot_kit.detector import Detection
-from clcot_kit.planner import depth_ahead, suggest, truthful_suggestion
+from clcot_kit.core.config import PlannerConfig
+from clcot_kit.hcot.detector import Detection
+from clcot_kit.hcot.planner import depth_ahead, suggest, truthful_suggestion
 
 CFG = PlannerConfig()
 

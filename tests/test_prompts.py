@@ -6,8 +6,8 @@ import shutil
 
 import pytest
 
-from clcot_kit import prompts as pr
-from clcot_kit.env import ACTION_NAMES
+from clcot_kit.core.actions import ACTION_NAMES
+from clcot_kit.hcot import prompts as pr
 
 
 def _fields(action: str) -> dict[str, str]:
@@ -24,7 +24,7 @@ def _fields(action: str) -> dict[str, str]:
     }
 
 
-@pytest.mark.parametrize("variant", pr.VARIANTS)
+@pytest.mark.parametrize("variant", pr.variant_names())
 @pytest.mark.parametrize("action", ACTION_NAMES)
 def test_every_template_renders_and_parses_back_to_its_action(variant, action):
     conversation = pr.render_conversation(pr.load_template(variant), _fields(action))
@@ -145,3 +145,48 @@ def test_missing_phrase_is_named(tmp_path):
 def test_unknown_variant_lists_allowed_values():
     with pytest.raises(ValueError, match="allowed values: pure_text, standard_cot, hcot"):
         pr.load_template("cot")
+
+
+# ---- variants are discovered from the folder ---------------------------------------------------
+def test_variants_are_the_files_with_turns_in_table_five_order():
+    assert pr.variant_names() == ("pure_text", "standard_cot", "hcot")
+    assert [pr.load_template(v).row for v in pr.variant_names()] == [1, 2, 3]
+
+
+def _add_variant(folder, name="chatty", row=4, extra=""):
+    text = (pr.PROMPTS_DIR / "pure_text.toml").read_text()
+    text = text.replace('name = "pure_text"', f'name = "{name}"').replace("row = 1", f"row = {row}")
+    (folder / f"{name}.toml").write_text(text.replace("Which action", f"{extra}Which action"))
+
+
+def test_a_new_variant_file_is_a_new_variant(tmp_path):
+    folder = _copy_prompts(tmp_path)
+    _add_variant(folder, "chatty", row=4, extra="Think about it. ")
+    _add_variant(folder, "brief", row=5)  # sorts before chatty by name, after it by row
+    assert pr.variant_names(folder) == ("pure_text", "standard_cot", "hcot", "chatty", "brief")
+    template = pr.load_template("chatty", folder)
+    assert (template.name, template.row) == ("chatty", 4)
+    turns = pr.render_conversation(template, _fields("turn_left"))
+    assert "Think about it. Which action" in turns[0]["value"] and turns[-1]["value"] == "turn_left"
+    with pytest.raises(ValueError, match="unknown variant 'chatty'; allowed values: pure_text, "):
+        pr.load_template("chatty")  # not in data/prompts
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("row = 1", "row = 3", r"row = 3 is already hcot.toml's"),
+        ("row = 1", 'row = "1"', r"row = '1'; expected a whole number >= 1"),
+        ("row = 1", "row = 0", r"row = 0; expected a whole number >= 1"),
+        ("row = 1", "", r"row = None; expected"),
+        ('name = "pure_text"', 'name = "pure"', r"name = 'pure'; it must be the file's stem"),
+        ("description =", "colour = 1\ndescription =", r"unknown key\(s\) \['colour'\]"),
+    ],
+)
+def test_bad_variant_files_are_named(tmp_path, old, new, message):
+    folder = _copy_prompts(tmp_path)
+    path = folder / "pure_text.toml"
+    assert old in path.read_text()
+    path.write_text(path.read_text().replace(old, new, 1))
+    with pytest.raises(ValueError, match=r"pure_text.toml: " + message):
+        pr.variant_names(folder)

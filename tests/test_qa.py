@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from clcot_kit.qa import (
+from clcot_kit.hcot.qa import (
     Sample,
     check_internvl_record,
     export_internvl,

@@ -11,13 +11,13 @@ from dataclasses import replace
 import pytest
 
 import clcot_kit as ck
-from clcot_kit import layout
-from clcot_kit.annotate import select_steps
-from clcot_kit.collect import raw_tasks, run_demo
-from clcot_kit.demo_files import save_demos
-from clcot_kit.env import LOOK_DOWN, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
-from clcot_kit.qa import load_dataset, load_samples
-from clcot_kit.qa_datasets import annotate_demo, check_seen_only, make_annotator, run_annotation
+from clcot_kit.core import layout
+from clcot_kit.demos.collect import raw_tasks, run_demo
+from clcot_kit.demos.files import save_demos
+from clcot_kit.hcot.annotate import select_steps
+from clcot_kit.hcot.datasets import annotate_demo, check_seen_only, make_annotator, run_annotation
+from clcot_kit.hcot.qa import load_dataset, load_samples
+from clcot_kit.sim.env import LOOK_DOWN, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 
 BASE = ck.get_preset("tiny")
 # co-occurrence keeps these tests free of the embedding model (tests/test_knowledge.py loads it)
@@ -135,7 +135,7 @@ def test_noisy_annotators_make_graded_mistakes(demos, tmp_path):
 
 
 def test_transformers_backend_answers_in_the_loop(demos, tmp_path):
-    from clcot_kit.hf_backend import save_tiny_causal_lm
+    from clcot_kit.hcot.hf_backend import save_tiny_causal_lm
 
     model = save_tiny_causal_lm(tmp_path / "tiny_lm")
     cfg = replace(PRESET.annotate, p2="transformers", l2="transformers", model_path=str(model))
@@ -170,21 +170,21 @@ class _EchoModel:
 
     def answer(self, messages, image=None):
         self.sent.append((messages, image))
-        from clcot_kit import annotate as an
+        from clcot_kit.hcot import sentences
 
         truth, phrases = self.notes.truth[:6], self.annotator.phrases
         question = messages[-1]["content"]
         if "Which objects" in question:
-            return an.objects_text(truth, phrases)
+            return sentences.objects_text(truth, phrases)
         if "related" in question:
             prior = self.annotator.truth_knowledge
             rel = {d.category: prior.relevance(d.category, self.notes.target) for d in truth}
-            return an.relevance_text(rel, self.notes.target, 0.5, phrases)
+            return sentences.relevance_text(rel, self.notes.target, 0.5, phrases)
         return "I do not know"
 
 
 def test_model_answers_in_the_kit_format_are_read_and_graded(demos, tmp_path, monkeypatch):
-    from clcot_kit import annotate as an
+    from clcot_kit.hcot import annotate as an
 
     cfg = replace(PRESET.annotate, p1="transformers", p3="transformers")
     preset = replace(PRESET, annotate=cfg)
@@ -193,9 +193,9 @@ def test_model_answers_in_the_kit_format_are_read_and_graded(demos, tmp_path, mo
     grabbed = {}
     real_perceive = an.Annotator._perceive
 
-    def perceive(self, notes, *args):
-        model.notes = grabbed["notes"] = notes
-        return real_perceive(self, notes, *args)
+    def perceive(self, step):
+        model.notes = grabbed["notes"] = step.notes
+        return real_perceive(self, step)
 
     monkeypatch.setattr(an.Annotator, "_perceive", perceive)
     graded = [n for d in demos for _, n in annotate_demo(annotator, d, preset)]
@@ -208,8 +208,8 @@ def test_model_answers_in_the_kit_format_are_read_and_graded(demos, tmp_path, mo
 
 
 def test_doorway_poses_take_the_nearest_room():
-    from clcot_kit.annotate import room_of
-    from clcot_kit.world import get_world
+    from clcot_kit.hcot.annotate import room_of
+    from clcot_kit.sim.world import get_world
 
     scene = get_world(ck.scene_ids(PRESET.splits)["train"][0], PRESET).scene
     room = scene.rooms[0]
@@ -226,7 +226,7 @@ def test_doorway_poses_take_the_nearest_room():
 def test_a_template_without_a_hidden_round_is_named(tmp_path, monkeypatch):
     import shutil
 
-    from clcot_kit import prompts
+    from clcot_kit.hcot import prompts
 
     folder = tmp_path / "prompts"
     shutil.copytree(prompts.PROMPTS_DIR, folder)
@@ -237,3 +237,59 @@ def test_a_template_without_a_hidden_round_is_named(tmp_path, monkeypatch):
     monkeypatch.setattr(prompts, "PROMPTS_DIR", folder)
     with pytest.raises(ValueError, match=r"hcot.toml: the hidden pass needs round\(s\) \['P3'\]"):
         make_annotator(PRESET, tmp_path)
+
+
+def test_a_new_variant_file_gets_annotated(tmp_path, demos, monkeypatch):
+    import json
+    import shutil
+
+    from clcot_kit.hcot import prompts
+
+    folder = tmp_path / "prompts"
+    shutil.copytree(prompts.PROMPTS_DIR, folder)
+    text = (folder / "pure_text.toml").read_text()
+    text = text.replace('name = "pure_text"', 'name = "polite"').replace("row = 1", "row = 4")
+    (folder / "polite.toml").write_text(text.replace("Which action", "Please say which action"))
+    monkeypatch.setattr(prompts, "PROMPTS_DIR", folder)  # the default folder of every loader
+    assert prompts.variant_names()[-1] == "polite"
+    root = _clean_folder(tmp_path / "run", demos)
+    run_annotation(PRESET, root, ("polite", "pure_text"))
+    polite = load_samples(root / "qa/polite/samples.jsonl")  # its name passes the sample check
+    plain = load_samples(root / "qa/pure_text/samples.jsonl")
+    assert polite and [s.variant for s in polite] == ["polite"] * len(polite)
+    assert all("Please say which action" in s.conversation[0]["value"] for s in polite)
+    assert [(s.sample_id, s.action, s.confidence) for s in polite] == [
+        (s.sample_id, s.action, s.confidence) for s in plain
+    ]
+    summary = json.loads((root / "qa/polite/summary.json").read_text())
+    assert summary["variant"] == "polite" and summary["datasets"]["hd70k"]["samples"] == len(polite)
+
+
+def test_summary_counts_the_p2_fallback_per_dataset(tmp_path, demos):
+    import json
+
+    from clcot_kit.hcot import answerers as ans
+
+    root = _clean_folder(tmp_path, demos)
+    run_annotation(PRESET, root, ("hcot",))
+    summary = json.loads((root / "qa/hcot/summary.json").read_text())
+    assert {d["fallbacks"]["P2_unparsed"] for d in summary["datasets"].values()} == {0}
+
+    @ans.register_knowledge_rounds("names_no_room")
+    class NamesNoRoom:
+        def __init__(self, context):
+            pass
+
+        def room(self, step, categories):
+            return ans.RoomAnswer(None, {}, "I cannot tell")
+
+    try:
+        run_annotation(replace(PRESET, annotate=replace(PRESET.annotate, p2="names_no_room")),
+                       root, ("hcot",))  # fmt: skip
+    finally:
+        ans.unregister_knowledge("names_no_room")
+    summary = json.loads((root / "qa/hcot/summary.json").read_text())
+    for name, counts in summary["datasets"].items():
+        assert counts["fallbacks"] == {"P2_unparsed": counts["samples"]} and counts["samples"], name
+        assert counts["error_rate"]["P2"] == 1.0  # naming no room is graded wrong
+    assert summary["answerers"]["P2"] == "names_no_room"

@@ -1,4 +1,4 @@
-"""Tests for clcot_kit.raster (topdown_array) on a hand-built two-room house.
+"""Tests for clcot_kit.sim.raster (topdown_array) on a hand-built two-room house.
 
 The house and the `pixel` helper are shared with tests/test_viz.py, which draws the same house
 with matplotlib.
@@ -13,8 +13,8 @@ import sys
 import numpy as np
 import pytest
 
-from clcot_kit import raster
-from clcot_kit.scene import OBJECT, WALL, Box, Door, Room, Scene
+from clcot_kit.sim import raster
+from clcot_kit.sim.scene import OBJECT, WALL, Box, Door, Room, Scene
 
 BEDROOM_FLOOR = (200, 170, 120)
 KITCHEN_FLOOR = (150, 190, 210)
@@ -161,6 +161,6 @@ def test_topdown_array_bad_input(scene, kwargs, message):
 
 def test_import_does_not_load_matplotlib():
     # the env renders every step with topdown_array; it must not pay matplotlib's import time
-    code = "import sys, clcot_kit.raster, clcot_kit.viz; print('matplotlib' in sys.modules)"
+    code = "import sys, clcot_kit.sim.raster, clcot_kit.sim.viz; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 
 import clcot_kit as ck
-from clcot_kit.egomap import EgoMap
-from clcot_kit.env import TURN_LEFT
-from clcot_kit.gridgeom import segments_cross_boxes
-from clcot_kit.oracle import ShortestPathOracle
-from clcot_kit.searcher import HumanLikeSearcher, SearcherConfig
-from clcot_kit.world import sample_episodes
+from clcot_kit.core.config_demos import SearcherConfig
+from clcot_kit.demos.egomap import EgoMap
+from clcot_kit.demos.oracle import ShortestPathOracle
+from clcot_kit.demos.searcher import HumanLikeSearcher, Mode
+from clcot_kit.sim.env import LOOK_DOWN, LOOK_UP, TURN_LEFT, TURN_RIGHT
+from clcot_kit.sim.gridgeom import segments_cross_boxes
+from clcot_kit.sim.world import sample_episodes
 
 PRESET = ck.get_preset("tiny")
 
@@ -170,3 +171,81 @@ def test_config_is_recorded_and_changes_behaviour(episodes):
     assert lazy.config_dict()["look_around_probability"] == 0.0
     actions = _run(env, lazy, episodes[0]).actions
     assert actions[:12] != [TURN_LEFT] * 12
+
+
+def _quiet(**fields):
+    """A searcher config that never notices the target, so its own habits show alone."""
+    return SearcherConfig(look_around_probability=0.0, notice_probability=0.0,
+                          recall_after=10_000, **fields)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("aside", "pair"), [(1.0, [TURN_RIGHT, TURN_LEFT]), (0.0, [LOOK_DOWN, LOOK_UP])]
+)
+def test_a_slow_searcher_hesitates_at_the_configured_rate(episodes, aside, pair):
+    env = ck.ObjectNavEnv(preset=PRESET, max_steps=20)
+    cfg = _quiet(slow_rate=1.0, slow_hesitation_rate=1.0, glance_aside_share=aside)
+    actions = _run(env, HumanLikeSearcher(cfg, seed=0), episodes[0]).actions
+    assert actions == pair * 10  # every exploring step is a hesitation, a glance aside or down
+
+
+def test_wandering_turns_at_most_wander_max_turns(episodes):
+    env = ck.ObjectNavEnv(preset=PRESET, max_steps=60)
+    straight = _quiet(hesitation_rate=0.0, slow_rate=0.0, wander_rate=1.0, wander_max_turns=0)
+    assert set(_run(env, HumanLikeSearcher(straight, seed=0), episodes[0]).actions) == {1}
+    drift = replace(straight, wander_max_turns=2)
+    actions = _run(env, HumanLikeSearcher(drift, seed=0), episodes[0]).actions
+    runs = "".join("t" if a in (TURN_LEFT, TURN_RIGHT) else "f" for a in actions).split("f")
+    assert max(len(r) for r in runs) == 2 and actions.count(1) == 60 - sum(map(len, runs))
+
+
+def test_modes_keep_one_meaning_per_field(episodes):
+    env = ck.ObjectNavEnv(preset=PRESET, max_steps=200)
+    started = 0
+    for episode in episodes:
+        searcher = HumanLikeSearcher(SearcherConfig(room_look_probability=1.0), seed=0)
+        obs, info = env.reset(options={"episode": episode})
+        searcher.reset(episode, env)
+        assert searcher.mode is Mode.EXPLORE
+        done, before = False, Mode.EXPLORE
+        while not done:
+            action = searcher.act(obs, info)
+            mode = searcher.mode
+            assert (searcher.target_instance is not None) == (mode is Mode.APPROACH)
+            if mode is not Mode.APPROACH:  # a room check may wait under an approach
+                assert (searcher.room_check is not None) == (mode is Mode.CHECK_ROOM)
+            started += mode is Mode.CHECK_ROOM and before is not Mode.CHECK_ROOM
+            before = mode
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        if info["success"]:  # it stops beside what it approached, and that is the target
+            box = env.world.scene.boxes[searcher.target_instance - 1]
+            assert mode is Mode.APPROACH and box.category == episode.object_category
+    assert started >= 1  # entering a second room starts a room check at probability 1
+
+
+def test_reaching_a_frontier_strikes_off_a_square_of_visited_half_size(episodes):
+    env = ck.ObjectNavEnv(preset=PRESET)
+    env.reset(options={"episode": episodes[0]})
+    grid = env.world.navgrid
+    for half in (0.3, 0.6):
+        searcher = HumanLikeSearcher(SearcherConfig(visited_half_size=half), seed=0)
+        searcher.reset(episodes[0], env)
+        searcher.frontiers.mark_visited()
+        rows, cols = np.nonzero(searcher.frontiers.visited)
+        xs, ys = grid.cell_to_world(rows, cols)
+        x, y = env.pose[:2]
+        assert np.abs(xs - x).max() < half and np.abs(ys - y).max() < half
+        side = 2 * half / grid.cell
+        assert (side - 2) ** 2 <= rows.size <= (side + 1) ** 2
+
+
+def test_searcher_config_refuses_values_out_of_range():
+    with pytest.raises(ValueError, match=r"SearcherConfig.detour_rate = 1.5 .*in \[0, 1\]"):
+        SearcherConfig(detour_rate=1.5)
+    with pytest.raises(ValueError, match="SearcherConfig.wander_max_turns = -1"):
+        SearcherConfig(wander_max_turns=-1)
+    with pytest.raises(ValueError, match="SearcherConfig.approach_margin = nan"):
+        SearcherConfig(approach_margin=float("nan"))
+    with pytest.raises(ValueError, match="SearcherConfig.replan_every = 0 must be >= 1"):
+        SearcherConfig(replan_every=0)

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import clcot_kit as ck
-from clcot_kit.camera import Camera, visible_fraction
-from clcot_kit.geodesic import NavGrid
-from clcot_kit.physics import AgentPhysics
-from clcot_kit.scene import Box, Room, Scene
-from clcot_kit.world import World, sample_episodes
+from clcot_kit.sim.camera import Camera, visible_fraction
+from clcot_kit.sim.geodesic import NavGrid
+from clcot_kit.sim.physics import AgentPhysics
+from clcot_kit.sim.scene import Box, Room, Scene
+from clcot_kit.sim.world import World, sample_episodes
 
 TINY = ck.get_preset("tiny")
 

@@ -1,0 +1,72 @@
+"""Simple policies and the loop that runs any policy over a list of episodes.
+
+A policy here is anything with `act(obs, info) -> int` and `reset(episode)`. Later stages add the
+demonstrators and the fine-tuned VLM behind the same two methods, so `run_episodes` evaluates them
+all the same way.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from clcot_kit.core.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from clcot_kit.core.records import EpisodeRecord, Trajectory
+from clcot_kit.sim.env import ObjectNavEnv
+
+
+@dataclass
+class RandomAgent:
+    """Moves at random and stops at random: the floor every learned agent must beat."""
+
+    seed: int = 0
+    """Seed of the agent's own generator (reset per episode from the seed and the episode id)."""
+    stop_probability: float = 0.01
+    """Chance of calling stop at each step. Habitat's random baseline picks stop 1 time in 6, which
+    ends episodes after ~6 steps; 1% lets it wander ~100 steps first, a fairer floor."""
+    forward_probability: float = 0.6
+    """Chance of move_forward; the rest is split between turn_left and turn_right."""
+    name: str = "random"
+
+    def reset(self, episode: EpisodeRecord) -> None:
+        # Seed from the episode id too, so each episode's actions do not depend on run order.
+        key = [self.seed, *episode.episode_id.encode()]
+        self.rng = np.random.default_rng(key)
+
+    def act(self, obs: dict, info: dict) -> int:
+        u = self.rng.random()
+        if u < self.stop_probability:
+            return STOP
+        if u < self.stop_probability + self.forward_probability:
+            return MOVE_FORWARD
+        return TURN_LEFT if self.rng.random() < 0.5 else TURN_RIGHT
+
+
+def run_episode(env: ObjectNavEnv, agent, episode: EpisodeRecord) -> Trajectory:
+    """Run one episode to the end; return the trajectory (actions, poses, outcome)."""
+    obs, info = env.reset(options={"episode": episode})
+    agent.reset(episode)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+        done = terminated or truncated
+    trajectory = env.unwrapped.trajectory
+    trajectory.agent = getattr(agent, "name", type(agent).__name__)
+    return trajectory
+
+
+def run_episodes(
+    env: ObjectNavEnv, agent, episodes: Iterable[EpisodeRecord], progress: bool = True
+) -> list[Trajectory]:
+    """Run the agent over episodes (with a progress bar); outcomes are in `t.outcome`."""
+    episodes = list(episodes)
+    bar = tqdm(episodes, desc=getattr(agent, "name", "agent"), disable=not progress)
+    return [run_episode(env, agent, ep) for ep in bar]
+
+
+def outcome_records(trajectories: Iterable[Trajectory]) -> list[dict]:
+    """Per-episode metric dicts, the input of `metrics.summarize`."""
+    return [dict(t.outcome, object_category=t.episode.object_category) for t in trajectories]
