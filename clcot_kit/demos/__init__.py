@@ -9,7 +9,8 @@ goal), `ShortestPathOracle`, `Demo` (a recorded trajectory with per-pose flags),
 `load_demos` / `save_demos` (JSONL plus a frames file per demo), `rollout` (one demonstration
 in the env), `collect` (raw collection: planted defects, parallel, resumable; teleop recordings
 via `demo_from_trajectory` and `add_demos`), `cleaning` (the paper's cleaning), `table_one` (the
-Table I rows and their layout). The searcher's frontier scoring is `frontier_choice`.
+Table I rows and their layout), `analysis` (measuring demonstrations: why training SPL is above
+validation's). The searcher's frontier scoring is `frontier_choice`.
 
 Data flow: sampled episodes (`clcot_kit.sim`) -> `collect` runs both demonstrators in `ObjectNavEnv`
 and writes `demos/raw/` -> `cleaning` removes the defects, balances, and cuts the raw set into the
@@ -19,6 +20,7 @@ rows of Table I (`clcot_kit.core.datasets`) in `demos/clean/`. The H-CoT stage r
 from __future__ import annotations
 
 from clcot_kit.demos import (
+    analysis,
     cleaning,
     collect,
     egomap,
@@ -41,6 +43,7 @@ __all__ = [
     "DemoSet",
     "HumanLikeSearcher",
     "ShortestPathOracle",
+    "analysis",
     "cleaning",
     "collect",
     "egomap",
