@@ -26,16 +26,16 @@ import numpy as np
 
 from clcot_kit.core.config import ConfidenceConfig, Preset
 from clcot_kit.demos.record import Demo
-from clcot_kit.hcot.annotate import StepNotes
+from clcot_kit.hcot.answer_context import StepNotes
 from clcot_kit.hcot.confidence import alignment, confidence, weight
 from clcot_kit.hcot.datasets import annotate_demo, auroc, build_knowledge, make_annotator
 from clcot_kit.hcot.prompts import (
     SuggestionKind,
-    _phrase_pattern,
     load_phrases,
     load_template,
     parse_objects,
     parse_suggestion,
+    phrase_pattern,
 )
 from clcot_kit.hcot.qa import Sample, error_rates, wrong_mask
 
@@ -185,7 +185,7 @@ def recompute_confidence(
 def empty_views(samples: list[Sample]) -> np.ndarray:
     """(n,) bool: the samples whose P1 answer names no object (their certainty is the config's
     `empty_view_certainty`, not a detector's)."""
-    placed = _phrase_pattern(load_phrases()[("objects", "object")])
+    placed = phrase_pattern(load_phrases()[("objects", "object")])
     # one object phrase settles it; only answers without one need the slower full parse
     return np.array([placed.search(text.lower()) is None and not parse_objects(text)
                      for text in round_answers(samples, "P1")], bool)  # fmt: skip

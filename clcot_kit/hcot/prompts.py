@@ -293,7 +293,7 @@ def parse_action(text: str) -> int | None:
 def reload() -> None:
     """Forget the loaded phrase and suggestion files (after editing them in a running notebook;
     variant files are re-read when they change)."""
-    for cached in (load_phrases, load_suggestions, _phrase_pattern, _variant_rows):
+    for cached in (load_phrases, load_suggestions, phrase_pattern, _variant_rows):
         cached.cache_clear()
 
 
@@ -308,7 +308,8 @@ def _names_group(group: str, names) -> str:
 
 
 @lru_cache(maxsize=64)
-def _phrase_pattern(phrase: str) -> re.Pattern:
+def phrase_pattern(phrase: str) -> re.Pattern:
+    """A regex that finds `phrase` (a phrases.toml entry) in an answer, its fields as groups."""
     # The phrase itself, literal parts escaped, fields as named groups: an answer parses back to
     # what it was written with, whatever words surround it. Object fields match category names
     # only, so "approach the door" is not read as a target.
@@ -334,7 +335,7 @@ def parse_suggestion(text: str, kinds: dict[str, SuggestionKind] | None = None) 
     kinds = kinds or load_suggestions()
     best = None
     for kind in kinds.values():
-        match = _phrase_pattern(kind.phrase).search(text.lower())
+        match = phrase_pattern(kind.phrase).search(text.lower())
         # earliest mention first; at the same place the longer (more specific) phrase wins
         rank = None if match is None else (match.start(), -len(match.group(0)))
         if rank is not None and (best is None or rank < best[0]):
@@ -349,7 +350,7 @@ def parse_objects(text: str) -> list[tuple[str, str, float]]:
     """(category, side, distance) of each P1 object phrase in `text`; a category named outside
     the phrase gets side "center" and distance inf (free text that names but does not place)."""
     lowered = text.lower()
-    pattern = _phrase_pattern(load_phrases()[("objects", "object")])
+    pattern = phrase_pattern(load_phrases()[("objects", "object")])
     placed = [(m.start(), m.groupdict()) for m in pattern.finditer(lowered)]
     found = []
     for _, g in placed:
