@@ -42,7 +42,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # before torch is imported (by hf_backend, MiniLM)
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # nothing may download
 
-from results_file import machine_stamp, publish  # noqa: E402
+from results_file import machine_stamp, publish, source_stamp  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
 from clcot_kit.core.config import Preset  # noqa: E402
@@ -330,12 +330,6 @@ def measure(preset: Preset, demos_path: Path) -> list[tuple[str, str]]:
     ]
 
 
-def _source_stamp() -> dict[str, int]:
-    """Modification times of the package's modules: an edit during the run would make the
-    backends measure different code."""
-    return {p.name: p.stat().st_mtime_ns for p in Path(ck.__file__).parent.glob("*.py")}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--no-record", action="store_true", help="print only; keep RESULTS.md")
@@ -343,12 +337,12 @@ def main() -> None:
         "--demos", type=Path, help="cleaned demos JSONL (default: small's clean/hd70k.jsonl)"
     )
     args = parser.parse_args()
-    load_before, sources_before = os.getloadavg()[0], _source_stamp()
+    load_before, sources_before = os.getloadavg()[0], source_stamp()
     preset = ck.get_preset("small")
     demos_path = args.demos or ck.pipeline.run_dir(preset) / "demos" / "clean" / "hd70k.jsonl"
     start = time.perf_counter()
     rows = measure(preset, demos_path)
-    edited = sorted(k for k, v in _source_stamp().items() if sources_before.get(k) != v)
+    edited = sorted(k for k, v in source_stamp().items() if sources_before.get(k) != v)
     rows.append(("clcot_kit modules edited during the run", ", ".join(edited) or "none"))
     stamp = machine_stamp(
         f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}, preset small "

@@ -36,7 +36,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from results_file import machine_stamp, publish  # noqa: E402
+from results_file import machine_stamp, publish, source_stamp  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
 from clcot_kit.core.config import Preset  # noqa: E402
@@ -79,12 +79,6 @@ def compare_workers(preset: Preset, tasks: list[DemoTask], scratch: Path, name: 
         "efficiency": speedup / cores,
         "first_difference": _first_difference(one["lines"], every["lines"]),
     }
-
-
-def _source_stamp() -> dict[str, int]:
-    """Modification times of the package's modules: spawned workers import them afresh, so an
-    edit during the run would make the two runs measure (and write) different code."""
-    return {p.name: p.stat().st_mtime_ns for p in Path(ck.__file__).parent.glob("*.py")}
 
 
 def _cpu_seconds() -> float:
@@ -220,10 +214,10 @@ def main() -> None:
     parser.add_argument("--human", type=int, default=HUMAN_TASKS, help="human-like tasks")
     parser.add_argument("--oracle", type=int, default=ORACLE_TASKS, help="oracle tasks")
     args = parser.parse_args()
-    load_before, sources_before = os.getloadavg()[0], _source_stamp()
+    load_before, sources_before = os.getloadavg()[0], source_stamp()
     preset = ck.get_preset("small")
     rows = measure(preset, args.human, args.oracle)
-    edited = sorted(k for k, v in _source_stamp().items() if sources_before.get(k) != v)
+    edited = sorted(k for k, v in source_stamp().items() if sources_before.get(k) != v)
     rows.append(("clcot_kit modules edited during the run", ", ".join(edited) or "none"))
     stamp = machine_stamp(
         f"OMP_NUM_THREADS=1, preset small ({preset.camera.height}x{preset.camera.width} RGB-D), "

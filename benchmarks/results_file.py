@@ -12,6 +12,7 @@ import platform
 import re
 from pathlib import Path
 
+import clcot_kit
 from clcot_kit.core.io import write_atomic
 
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
@@ -47,3 +48,10 @@ def record_section(name: str, section: str, path: Path = RESULTS) -> None:
         text = text.rstrip() + "\n\n" + block + "\n"
     write_atomic(path, text)
     print(f"recorded in {path}")
+
+
+def source_stamp() -> dict[str, int]:
+    """Modification times of the package's modules (every subpackage): spawned workers import
+    them afresh, so an edit during a run would make its parts measure different code."""
+    package = Path(clcot_kit.__file__).parent
+    return {p.relative_to(package).as_posix(): p.stat().st_mtime_ns for p in package.rglob("*.py")}

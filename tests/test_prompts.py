@@ -7,6 +7,7 @@ import shutil
 import pytest
 
 from clcot_kit.core.actions import ACTION_NAMES
+from clcot_kit.hcot import free_text
 from clcot_kit.hcot import prompts as pr
 
 
@@ -55,14 +56,17 @@ def test_parsers_read_free_text():
     assert pr.parse_action("I will Move Forward now") == 1
     assert pr.parse_action("turn left, no, turn_right") == 3  # the last one named counts
     assert pr.parse_action("keep calm") is None
-    assert pr.parse_room("this looks like a living_room or a kitchen") == "living_room"
-    assert pr.parse_categories("a sofa next to a tv_monitor and a sofa") == ["sofa", "tv_monitor"]
-    assert pr.parse_yes_no("Yes, a bedroom is plausible") is True
-    assert pr.parse_yes_no("no") is False and pr.parse_yes_no("maybe") is None
+    assert free_text.parse_room("this looks like a living_room or a kitchen") == "living_room"
+    assert free_text.parse_categories("a sofa next to a tv_monitor and a sofa") == [
+        "sofa",
+        "tv_monitor",
+    ]
+    assert free_text.parse_yes_no("Yes, a bedroom is plausible") is True
+    assert free_text.parse_yes_no("no") is False and free_text.parse_yes_no("maybe") is None
     assert pr.parse_suggestion("word salad") is None
     assert pr.parse_suggestion("approach the door on the left") is None  # not a category
-    assert pr.parse_room("the living room, I think") == "living_room"  # models write spaces
-    assert pr.parse_categories("a tv monitor and a chest of drawers") == [
+    assert free_text.parse_room("the living room, I think") == "living_room"  # models write spaces
+    assert free_text.parse_categories("a tv monitor and a chest of drawers") == [
         "tv_monitor",
         "chest_of_drawers",
     ]
@@ -72,19 +76,19 @@ def test_object_and_relevance_answers_parse_back():
     text = (
         "I see a sofa on the left, about 2.1 m away; a tv_monitor straight ahead, about 3.0 m away"
     )
-    assert pr.parse_objects(text + "; and a bed") == [
+    assert free_text.parse_objects(text + "; and a bed") == [
         ("sofa", "left", 2.1),
         ("tv_monitor", "center", 3.0),
         ("bed", "center", float("inf")),  # named, not placed
     ]
     p3 = "a cushion is likely near a bed (relevance 0.80); "
     p3 += "a sink is unlikely near a bed (relevance 0.10)."
-    assert pr.parse_relevance(p3, ["cushion", "sink", "tv_monitor"]) == {
+    assert free_text.parse_relevance(p3, ["cushion", "sink", "tv_monitor"]) == {
         "cushion": 0.8,
         "sink": 0.1,
         "tv_monitor": 0.0,
     }
-    assert pr.parse_relevance("a cushion is near; a sink is not", ["cushion", "sink"]) == {
+    assert free_text.parse_relevance("a cushion is near; a sink is not", ["cushion", "sink"]) == {
         "cushion": 1.0,
         "sink": 0.0,
     }

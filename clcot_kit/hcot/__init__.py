@@ -9,6 +9,7 @@ Public names: `prompts` (the templates in `data/prompts/*.toml`, discovered: a n
 variant; parsers), `answerers` (the registries of answerers per round kind: perception P1,
 knowledge P2/P3/L1, planning L2), `detector` (the simulated VLM detector), `knowledge` and
 `knowledge_embedding` (co-occurrence, the generator's prior, all-MiniLM-L6-v2), `planner` (L2),
+`free_text` (reading a model's free-text answers back),
 `confidence`, `annotate` (the hidden pass at one step, graded against the simulator's truth),
 `qa` (the sample record, files, InternVL export), `datasets` (the `annotate` stage), `evaluate`
 and `plots` (error rates, AUROC, reliability). `hf_backend` (a local transformers model as an
@@ -29,6 +30,7 @@ from clcot_kit.hcot import (
     datasets,
     detector,
     evaluate,
+    free_text,
     knowledge,
     planner,
     plots,
@@ -43,6 +45,7 @@ __all__ = [
     "datasets",
     "detector",
     "evaluate",
+    "free_text",
     "knowledge",
     "planner",
     "plots",

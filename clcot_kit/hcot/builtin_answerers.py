@@ -18,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from clcot_kit.core.config import Preset
+from clcot_kit.hcot import free_text
 from clcot_kit.hcot import prompts as pr
 from clcot_kit.hcot.answer_context import (
     BuildContext,
@@ -67,7 +68,7 @@ class ModelPerception:
 
     def objects(self, step: Step) -> ObjectsAnswer:
         text = step.ask("P1")
-        return ObjectsAnswer([parsed_detection(*o) for o in pr.parse_objects(text)], text)
+        return ObjectsAnswer([parsed_detection(*o) for o in free_text.parse_objects(text)], text)
 
 
 # ---- P2, P3, L1 ---------------------------------------------------------------------------------
@@ -102,15 +103,15 @@ class ModelKnowledge:
 
     def room(self, step: Step, categories: list[str]) -> RoomAnswer:
         text = step.ask("P2")
-        return RoomAnswer(pr.parse_room(text), {}, text)
+        return RoomAnswer(free_text.parse_room(text), {}, text)
 
     def relevance(self, step: Step, categories: list[str]) -> RelevanceAnswer:
         text = step.ask("P3")
-        return RelevanceAnswer(pr.parse_relevance(text, categories), text)
+        return RelevanceAnswer(free_text.parse_relevance(text, categories), text)
 
     def plausible(self, step: Step, room: str) -> PlausibleAnswer:
         text = step.ask("L1")
-        return PlausibleAnswer(pr.parse_yes_no(text), 0.0, text)
+        return PlausibleAnswer(free_text.parse_yes_no(text), 0.0, text)
 
 
 def prior_source(preset: Preset, cache_dir: Path | None = None) -> KnowledgeSource:

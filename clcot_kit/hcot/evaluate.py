@@ -29,11 +29,11 @@ from clcot_kit.demos.record import Demo
 from clcot_kit.hcot.answer_context import StepNotes
 from clcot_kit.hcot.confidence import alignment, confidence, weight
 from clcot_kit.hcot.datasets import annotate_demo, auroc, build_knowledge, make_annotator
+from clcot_kit.hcot.free_text import parse_objects
 from clcot_kit.hcot.prompts import (
     SuggestionKind,
     load_phrases,
     load_template,
-    parse_objects,
     parse_suggestion,
     phrase_pattern,
 )

@@ -297,14 +297,14 @@ def reload() -> None:
         cached.cache_clear()
 
 
-def _name_pattern(name: str) -> str:
+def name_pattern(name: str) -> str:
     # models write "living room" as often as "living_room"
     return re.escape(name).replace("_", "[_ ]")
 
 
 def _names_group(group: str, names) -> str:
     longest_first = sorted(names, key=len, reverse=True)  # "chest_of_drawers" before "chest"
-    return f"(?P<{group}>" + "|".join(_name_pattern(n) for n in longest_first) + ")"
+    return f"(?P<{group}>" + "|".join(name_pattern(n) for n in longest_first) + ")"
 
 
 @lru_cache(maxsize=64)
@@ -326,7 +326,7 @@ def phrase_pattern(phrase: str) -> re.Pattern:
     return re.compile("".join(parts))
 
 
-def _canonical(name: str | None) -> str:
+def canonical_name(name: str | None) -> str:
     return (name or "").replace(" ", "_")
 
 
@@ -341,65 +341,6 @@ def parse_suggestion(text: str, kinds: dict[str, SuggestionKind] | None = None) 
         if rank is not None and (best is None or rank < best[0]):
             found = match.groupdict()
             side = {side_words(s): s for s in SIDES}.get(found.get("side") or "", "")
-            best = (rank, {"kind": kind.name, "obj": _canonical(found.get("obj")), "side": side,
-                           "target": _canonical(found.get("target"))})  # fmt: skip
+            best = (rank, {"kind": kind.name, "obj": canonical_name(found.get("obj")), "side": side,
+                           "target": canonical_name(found.get("target"))})  # fmt: skip
     return None if best is None else best[1]
-
-
-def parse_objects(text: str) -> list[tuple[str, str, float]]:
-    """(category, side, distance) of each P1 object phrase in `text`; a category named outside
-    the phrase gets side "center" and distance inf (free text that names but does not place)."""
-    lowered = text.lower()
-    pattern = phrase_pattern(load_phrases()[("objects", "object")])
-    placed = [(m.start(), m.groupdict()) for m in pattern.finditer(lowered)]
-    found = []
-    for _, g in placed:
-        side = {side_words(s): s for s in SIDES}.get(g.get("side") or "", "center")
-        distance = float(g["distance"]) if g.get("distance") else float("inf")
-        found.append((_canonical(g["category"]), side, distance))
-    named = {c for c, _, _ in found}
-    found += [(c, "center", float("inf")) for c in parse_categories(lowered) if c not in named]
-    return found
-
-
-def parse_relevance(text: str, categories) -> dict[str, float]:
-    """Category -> relevance read from a P3 answer: the score written beside it if any, else 0 when
-    its clause says "unlikely"/"not", else 1; categories not mentioned get 0."""
-    out = {c: 0.0 for c in categories}
-    for clause in re.split(r";|\n|\.(?=\s|$)", text.lower()):  # a decimal point is no full stop
-        for c in parse_categories(clause):
-            if c not in out:
-                continue
-            number = re.search(r"(\d+(?:\.\d+)?)", clause)
-            if number and 0.0 <= float(number.group(1)) <= 1.0:
-                out[c] = float(number.group(1))
-            else:
-                out[c] = 0.0 if re.search(r"\b(unlikely|not)\b", clause) else 1.0
-    return out
-
-
-def parse_names(text: str, names: tuple[str, ...] | list[str]) -> list[str]:
-    """The names (categories or room types) mentioned in `text`, in order of first mention."""
-    lowered = text.lower()
-    hits = [(m.start(), n) for n in names
-            for m in re.finditer(rf"\b{_name_pattern(n)}\b", lowered)]  # fmt: skip
-    seen: list[str] = []
-    for _, name in sorted(hits):
-        if name not in seen:
-            seen.append(name)
-    return seen
-
-
-def parse_categories(text: str) -> list[str]:
-    return parse_names(text, tuple(layout.CATEGORIES))
-
-
-def parse_room(text: str) -> str | None:
-    rooms = parse_names(text, tuple(layout.ROOM_TYPES))
-    return rooms[0] if rooms else None
-
-
-def parse_yes_no(text: str) -> bool | None:
-    """True for an answer starting with yes, False for no (else the first yes/no word), or None."""
-    words = re.findall(r"\b(yes|no)\b", text.lower())
-    return None if not words else words[0] == "yes"
