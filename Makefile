@@ -12,7 +12,7 @@ export OMP_NUM_THREADS := 1
 export HF_HUB_OFFLINE := 1
 export PYTHONHASHSEED := 0
 
-.PHONY: reproduce test lint bench lab clean
+.PHONY: reproduce test lint bench lab clean faults
 
 $(STAMP): environment.txt pyproject.toml
 	python3 -m venv $(VENV)
@@ -30,6 +30,9 @@ lint: $(STAMP)
 test: lint
 	$(PY) -m pytest tests -q
 	CLCOT_PRESET=tiny $(PY) -m pytest --nbval-lax notebooks/ -q
+
+faults: $(STAMP)
+	$(PY) tests/faults.py --points 100
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r benchmarks/requirements.txt

@@ -22,10 +22,11 @@ And the cost of one sample split into parts, "ours against a bound", on the same
 the frame alone (`world.camera.render`) is the floor an annotation cannot go below; render +
 `detector.ground_truth` adds the truth every round is graded against; the full default pass adds
 the rounds; writing a sample (make_sample + its JSON line + the frame's PNG) is what a dataset file
-adds (in memory). Ratios over the bare render say what each stage costs. Last, `run_annotation`
-end to end on the same demonstrations into a temporary folder: what `python -m clcot_kit annotate`
-achieves with its files written (PNGs, samples, InternVL export; worlds already built). One-off
-costs are timed apart: counting co-occurrence, importing torch, loading MiniLM, the tiny LM.
+adds (in memory). Ratios over the bare render say what each stage costs. Last, `annotate_folder`
+(the annotate stage's work) end to end on the same demonstrations into a temporary folder: what
+`python -m clcot_kit annotate` achieves with its files written (PNGs, samples, InternVL export;
+worlds already built). One-off costs are timed apart: counting co-occurrence, importing torch,
+loading MiniLM, the tiny LM.
 """
 
 from __future__ import annotations
@@ -54,11 +55,11 @@ from clcot_kit.hcot import prompts as pr  # noqa: E402
 from clcot_kit.hcot.annotate import select_steps  # noqa: E402
 from clcot_kit.hcot.datasets import (  # noqa: E402
     annotate_demo,
+    annotate_folder,
     build_knowledge,
     make_annotator,
     make_sample,
     png_bytes,
-    run_annotation,
 )
 from clcot_kit.hcot.detector import ground_truth  # noqa: E402
 from clcot_kit.sim.world import get_world  # noqa: E402
@@ -240,14 +241,17 @@ def part_jobs(preset: Preset, demos: list[Demo], default_notes: list) -> dict:
 
 
 def time_end_to_end(preset: Preset, demos: list[Demo], scratch: Path) -> dict:
-    """`run_annotation` (hcot variant, one dataset: the benchmark's demos) into a fresh folder:
+    """`annotate_folder` (hcot variant, one dataset: the benchmark's demos) into a fresh folder:
     seconds and samples written; and, timed apart, the annotator set-up it pays first."""
     out = scratch / "end_to_end"
     save_demos(out / "demos" / "clean" / "hd70k.jsonl", demos)
     e2e_preset = with_annotate(preset, datasets=("hd70k",), export_dataset="hd70k")
     setup = _timed(lambda: make_annotator(e2e_preset, scratch / "setup"))
     start = time.perf_counter()
-    summary = run_annotation(e2e_preset, out)
+    # the stage's work without its checks (the stage itself refuses a clean folder it did not
+    # see made: no demos manifest upstream), timed the same way as before issue 10
+    variants = (e2e_preset.annotate.variant,)
+    summary = annotate_folder(e2e_preset, out / "demos" / "clean", out / "qa", variants)
     seconds = time.perf_counter() - start
     samples = summary[e2e_preset.annotate.variant]["samples"]["hd70k"]
     return {"seconds": seconds, "samples": samples, "setup": setup}

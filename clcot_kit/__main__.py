@@ -7,8 +7,13 @@ Stages of this release:
   demos        collect raw human-like and oracle demonstrations (parallel, resumable)
   clean        the paper's dataset cleaning and the Table I analogue
   annotate     H-CoT annotation of the cleaned demonstrations into QA datasets (--variant)
-  export       one annotated dataset in InternVL's chat JSONL (--variant, --dataset)
+  export       one annotated dataset in InternVL's chat JSONL (--variant, --dataset), in
+               exports/<variant>-<dataset>/
   reproduce    all of the above, in order (what `make reproduce` runs)
+
+Each stage writes one folder with a manifest (what it read, what it wrote, checksums), holds the
+run folder's lock, and swaps its output in whole when complete; a stage whose manifest is current
+is skipped, and one whose inputs changed is rebuilt. demos and annotate resume when interrupted.
 """
 
 from __future__ import annotations
@@ -73,6 +78,13 @@ def build_parser() -> argparse.ArgumentParser:
         "annotate.export_dataset)",
     )
     parser.add_argument("--out", default="runs", help="root folder of the outputs (default runs/)")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="rebuild the stage even if its manifest is current, discarding an interrupted run "
+        "of it (demos and annotate otherwise resume it, or refuse if it was made with other "
+        "inputs); with reproduce, every stage",
+    )
     return parser
 
 
@@ -104,11 +116,11 @@ def run_stage(args: argparse.Namespace, preset: Preset, out: Path) -> dict:
     variant = args.variant or preset.annotate.variant
     variants = variant_names() if variant == "all" else (variant,)
     if args.stage == "annotate":
-        return pipeline.annotate(preset, out, variants)
+        return pipeline.annotate(preset, out, variants, force=args.force)
     if args.stage == "export":
         dataset = args.dataset or preset.annotate.export_dataset
-        return {v: str(pipeline.export(preset, out, v, dataset)) for v in variants}
-    return STAGES[args.stage](preset, out)
+        return {v: str(pipeline.export(preset, out, v, dataset, args.force)) for v in variants}
+    return STAGES[args.stage](preset, out, force=args.force)
 
 
 def _fail(message: str, code: int = 2) -> int:

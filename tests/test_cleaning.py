@@ -17,7 +17,14 @@ from clcot_kit.core.config import get_preset
 from clcot_kit.core.datasets import DATASETS, dataset
 from clcot_kit.core.layout import SEEN_CATEGORIES, UNSEEN_CATEGORIES
 from clcot_kit.core.records import EpisodeRecord
-from clcot_kit.demos.cleaning import build_datasets, clean, defects, run_cleaning, scene_type
+from clcot_kit.demos.cleaning import (
+    build_datasets,
+    clean,
+    clean_folder,
+    defects,
+    run_cleaning,
+    scene_type,
+)
 from clcot_kit.demos.files import DemoSet, save_demos, save_frames
 from clcot_kit.demos.record import Demo
 from clcot_kit.demos.table_one import check_leakage, format_table_one, table_one
@@ -330,13 +337,19 @@ def write_raw(root, raw_sets):
     save_demos(raw_dir / "val.jsonl", val)
 
 
+def clean_raw(root):
+    """The clean stage's work on a hand-made raw folder (the stage itself refuses raw files that
+    no demos stage wrote: tests/test_stage.py)."""
+    return clean_folder(TINY, root / "demos" / "raw", root / "demos" / "clean")
+
+
 def clean_bytes(root) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted((root / "demos" / "clean").iterdir())}
 
 
 def test_run_cleaning_writes_identical_bytes_and_valid_frames(tmp_path, raw_sets):
     write_raw(tmp_path / "a", raw_sets)
-    summary = run_cleaning(TINY, tmp_path / "a")
+    summary = clean_raw(tmp_path / "a")
     first = clean_bytes(tmp_path / "a")
     assert set(first) == {
         "hd70k.jsonl",
@@ -352,10 +365,10 @@ def test_run_cleaning_writes_identical_bytes_and_valid_frames(tmp_path, raw_sets
     assert summary["removed_train"]["failed"] == 1
     written = json.loads((tmp_path / "a/demos/clean/summary.json").read_text())
     assert written["files"] == {d.name: f"{d.key}.jsonl" for d in DATASETS}
-    run_cleaning(TINY, tmp_path / "a")
+    clean_raw(tmp_path / "a")
     assert clean_bytes(tmp_path / "a") == first
     shutil.copytree(tmp_path / "a/demos/raw", tmp_path / "b/demos/raw")
-    run_cleaning(TINY, tmp_path / "b")  # another folder: no absolute paths in the outputs
+    clean_raw(tmp_path / "b")  # another folder: no absolute paths in the outputs
     assert clean_bytes(tmp_path / "b") == first
     cleaned = DemoSet(tmp_path / "a/demos/clean/hd70k.jsonl")
     framed = next(i for i in range(len(cleaned)) if cleaned[i].frames is not None)
@@ -382,11 +395,11 @@ def test_rows_come_from_the_spec_table(monkeypatch, raw_sets):
 
 
 def test_run_cleaning_names_the_command_that_makes_the_raw_files(tmp_path, raw_sets):
-    write_raw(tmp_path / "tiny", raw_sets)
-    (tmp_path / "tiny/demos/raw/val.jsonl").unlink()
+    write_raw(tmp_path / "tiny", raw_sets)  # files, but no demos stage wrote them
     hint = f"python -m clcot_kit demos --preset tiny --out {tmp_path}"
-    with pytest.raises(ValueError, match=f"val.jsonl; run `{hint}` first"):
+    with pytest.raises(ValueError, match=f"`demos` has not been run in .*; run `{hint}` first"):
         run_cleaning(TINY, tmp_path / "tiny")
+    assert not (tmp_path / "tiny/demos/clean").exists()
 
 
 def test_run_cleaning_names_a_corrupted_raw_line(tmp_path, raw_sets):
@@ -395,7 +408,19 @@ def test_run_cleaning_names_a_corrupted_raw_line(tmp_path, raw_sets):
     lines = path.read_text().splitlines(keepends=True)
     path.write_text("".join(lines[:2] + ['{"demo_id": 3}\n'] + lines[2:]))
     with pytest.raises(ValueError, match="train.jsonl:3"):
-        run_cleaning(TINY, tmp_path)
+        clean_raw(tmp_path)
+
+
+def test_a_repeated_raw_line_is_named_with_its_first_line(tmp_path, raw_sets):
+    write_raw(tmp_path, raw_sets)
+    path = tmp_path / "demos/raw/train.jsonl"
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines + lines[1:2]))
+    n = len(lines) + 1
+    with pytest.raises(
+        ValueError, match=rf"train.jsonl:{n}: demo id .* appears twice \(first at line 2\)"
+    ):
+        clean_raw(tmp_path)
 
 
 def test_a_start_outside_the_house_is_not_navigable():

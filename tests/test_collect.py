@@ -122,6 +122,25 @@ def test_resuming_a_file_of_other_episodes_is_refused(tmp_path):
         collect_file(other, raw_tasks(other, "val")[0], jsonl, "other seed", workers=1)
 
 
+def _tiny_demos_preset():
+    """Tiny with one demo per scene and one worker: a demos stage in a few seconds."""
+    return replace(
+        PRESET, demos=replace(PRESET.demos, train_per_scene=1, val_per_scene=1, workers=1)
+    )
+
+
+def _interrupt_after(monkeypatch, n: int, label: str = "demos: line appended") -> None:
+    """Ctrl-C at the n-th fault point `label` (what CLCOT_FAULT=demos:<k>:INT does)."""
+    calls = []
+
+    def point(name):
+        calls.append(name)
+        if calls.count(label) == n:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(ck.core.faults, "point", point)
+
+
 def test_teleop_cut_off_by_its_step_limit_still_converts(tmp_path):
     env = ck.ObjectNavEnv(preset=PRESET, split="val", max_steps=5)
     pad = Teleop(env, seed=4)
@@ -153,6 +172,25 @@ def test_the_presets_searcher_config_makes_and_labels_the_demos(tmp_path):
     collect_file(PRESET, human[:1], jsonl, "default searcher", workers=1)
     with pytest.raises(ValueError, match="demonstrator config"):  # a file of another searcher
         collect_file(careful, human[:2], jsonl, "careful searcher", workers=1)
+
+
+def test_an_interrupted_collection_resumes_but_not_with_another_searcher(tmp_path, monkeypatch):
+    preset = _tiny_demos_preset()
+    careful = replace(preset, searcher=replace(preset.searcher, look_around_probability=1.0))
+    with monkeypatch.context() as m:
+        _interrupt_after(m, 3)
+        with pytest.raises(KeyboardInterrupt):
+            ck.demos.collect.collect_demos(preset, tmp_path / "tiny")
+    staging = tmp_path / "tiny" / "demos" / "raw.staging"
+    kept = (staging / "train.jsonl").read_bytes()
+    assert kept.count(b"\n") == 3 and not (tmp_path / "tiny" / "demos" / "raw").exists()
+    with pytest.raises(ValueError, match=r"searcher.look_around_probability changed \(0.") as err:
+        ck.demos.collect.collect_demos(careful, tmp_path / "tiny")
+    assert "train: 3 of" in str(err.value) and "--force" in str(err.value)
+    assert (staging / "train.jsonl").read_bytes() == kept  # refused: nothing touched
+    summary = ck.demos.collect.collect_demos(preset, tmp_path / "tiny")  # the same preset resumes
+    assert summary["collected_now"]["train"] == summary["files"]["train"] - 3
+    assert not staging.exists() and (tmp_path / "tiny" / "demos" / "raw" / "manifest.json").exists()
 
 
 def test_an_unknown_demonstrator_is_named():

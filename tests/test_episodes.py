@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -18,10 +19,19 @@ RECORD = EpisodeRecord(
 
 
 def test_round_trip(tmp_path):
-    path = save_episodes(tmp_path / "eps.jsonl", [RECORD, RECORD])
-    assert load_episodes(path) == [RECORD, RECORD]
+    other = replace(RECORD, episode_id="val_house_004_0001", object_category="sink")
+    path = save_episodes(tmp_path / "eps.jsonl", [RECORD, other])
+    assert load_episodes(path) == [RECORD, other]
     traj = Trajectory(episode=RECORD, actions=[1, 2], poses=[(0, 0, 0, 0)] * 3, agent="t")
     assert Trajectory.load(traj.save(tmp_path / "t.json")).to_dict() == traj.to_dict()
+
+
+def test_a_repeated_episode_id_is_refused_and_nothing_written(tmp_path):
+    with pytest.raises(
+        ValueError, match="eps.jsonl: episode id 'val_house_004_0000' appears twice"
+    ):
+        save_episodes(tmp_path / "eps.jsonl", [RECORD, RECORD])
+    assert not (tmp_path / "eps.jsonl").exists()
 
 
 def test_malformed_json_names_file_and_line(tmp_path):

@@ -40,13 +40,17 @@ def test_each_stage_alone_and_seed_changes_episodes(tmp_path):
     assert json.loads(zero.splitlines()[0])["preset"] == "tiny"
 
 
-def test_bad_episode_file_gives_a_clear_error(tmp_path, capsys):
-    folder = tmp_path / "tiny" / "episodes"
-    folder.mkdir(parents=True)
-    (folder / "val.jsonl").write_text('{"episode_id": 1}\n')
+def test_a_hand_edited_episode_file_is_named_and_the_rebuild_command_given(tmp_path, capsys):
+    assert main(["episodes", "--preset", "tiny", "--out", str(tmp_path)]) == 0
+    (tmp_path / "tiny" / "episodes" / "val.jsonl").write_text('{"episode_id": 1}\n')
     assert main(["random-agent", "--preset", "tiny", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "val.jsonl:1" in err and "missing field" in err
+    assert "episodes/val.jsonl is corrupted or changed since it was written" in err
+    assert f"python -m clcot_kit episodes --preset tiny --out {tmp_path}" in err
+    assert not (tmp_path / "tiny" / "sim").exists()
+    assert main(["episodes", "--preset", "tiny", "--out", str(tmp_path)]) == 0  # rebuilt
+    assert "corrupted or changed" in capsys.readouterr().out
+    assert json.loads((tmp_path / "tiny" / "episodes" / "val.jsonl").read_text().split("\n")[0])
 
 
 def test_clean_without_demos_says_what_to_run(tmp_path, capsys):
@@ -58,7 +62,8 @@ def test_clean_without_demos_says_what_to_run(tmp_path, capsys):
 
 def test_annotate_without_cleaned_demos_says_what_to_run(tmp_path, capsys):
     assert main(["annotate", "--preset", "tiny", "--out", str(tmp_path)]) == 2
-    assert f"python -m clcot_kit clean --preset tiny --out {tmp_path}" in capsys.readouterr().err
+    # the first stage missing upstream, with the command that makes it
+    assert f"python -m clcot_kit demos --preset tiny --out {tmp_path}" in capsys.readouterr().err
 
 
 def test_demo_and_annotation_stages_alone(tmp_path, capsys):
@@ -71,9 +76,10 @@ def test_demo_and_annotation_stages_alone(tmp_path, capsys):
     qa = tmp_path / "tiny" / "qa"
     assert (qa / "standard_cot" / "samples.jsonl").exists() and not (qa / "hcot").exists()
     assert main(["export", *out, "--variant", "standard_cot", "--dataset", "hd35k_c16"]) == 0
-    first = json.loads(
-        (qa / "standard_cot" / "hd35k_c16.internvl.jsonl").read_text().split("\n")[0]
-    )
+    export = tmp_path / "tiny" / "exports" / "standard_cot-hd35k_c16"
+    first = json.loads((export / "hd35k_c16.internvl.jsonl").read_text().split("\n")[0])
+    meta = json.loads((export / "meta.json").read_text())["standard_cot_hd35k_c16"]
+    assert meta["root"] == "../../qa" and (export / meta["root"] / first["image"]).exists()
     assert (
         first["conversations"][0]["value"].startswith("<image>\n")
         and (qa / first["image"]).exists()
@@ -100,7 +106,7 @@ def test_a_file_where_the_output_folder_should_be_is_one_line(tmp_path, capsys):
 def test_a_stage_not_implemented_is_one_line(monkeypatch, tmp_path, capsys):
     from clcot_kit import __main__ as cli
 
-    def unfinished(preset, out):
+    def unfinished(preset, out, force=False):
         raise NotImplementedError("houses: this generator option is not implemented")
 
     monkeypatch.setitem(cli.STAGES, "houses", unfinished)

@@ -120,3 +120,10 @@ def test_internvl_check_refuses_mismatches(tmp_path):
     record["image"] = "x.png"
     with pytest.raises(ValueError, match="image x.png not found"):
         check_internvl_record(record, "f:1", tmp_path)
+
+
+def test_a_repeated_sample_id_is_refused_and_nothing_written(tmp_path):
+    path = tmp_path / "samples.jsonl"
+    with pytest.raises(ValueError, match=r"samples.jsonl: sample id .* appears twice \(record 2\)"):
+        save_samples(path, [_sample(0), _sample(0)])
+    assert not path.exists()

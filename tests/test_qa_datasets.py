@@ -15,7 +15,7 @@ from clcot_kit.core import layout
 from clcot_kit.demos.collect import raw_tasks, run_demo
 from clcot_kit.demos.files import save_demos
 from clcot_kit.hcot.annotate import select_steps
-from clcot_kit.hcot.datasets import annotate_demo, check_seen_only, make_annotator, run_annotation
+from clcot_kit.hcot.datasets import annotate_demo, annotate_folder, check_seen_only, make_annotator
 from clcot_kit.hcot.qa import load_dataset, load_samples
 from clcot_kit.sim.env import LOOK_DOWN, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 
@@ -43,6 +43,12 @@ def _clean_folder(root, demos):
         save_demos(root / "demos" / "clean" / f"{name}.jsonl", demos)
     save_demos(root / "demos" / "clean" / "hd35k_c16.jsonl", seen)
     return root
+
+
+def run_annotation(preset, root, variants):
+    """The annotate stage's work on a hand-made clean folder (the stage itself would refuse it:
+    no demos manifest upstream)."""
+    return annotate_folder(preset, root / "demos" / "clean", root / "qa", variants)
 
 
 def _files(root):
@@ -77,10 +83,12 @@ def test_bytes_do_not_depend_on_the_hash_seed(tmp_path, demos):
     # set order changes with PYTHONHASHSEED; the text must not (two processes, two seeds)
     digests = []
     for hash_seed in ("1", "2"):
-        root = _clean_folder(tmp_path / hash_seed / "tiny", demos)  # where --out puts tiny
+        root = _clean_folder(tmp_path / hash_seed / "tiny", demos)
         env = {**os.environ, "PYTHONHASHSEED": hash_seed}
-        cmd = [sys.executable, "-m", "clcot_kit", "annotate", "--preset", "tiny", "--out",
-               str(tmp_path / hash_seed), "--variant", "hcot"]  # fmt: skip
+        code = ("import sys, clcot_kit as ck; from pathlib import Path; r = Path(sys.argv[1]); "
+                "ck.hcot.datasets.annotate_folder(ck.get_preset('tiny'), r / 'demos' / 'clean', "
+                "r / 'qa', ('hcot',))")  # fmt: skip
+        cmd = [sys.executable, "-c", code, str(root)]
         subprocess.run(cmd, env=env, check=True, capture_output=True)
         digests.append(_files(root))
     assert digests[0] == digests[1] and digests[0]
@@ -152,7 +160,7 @@ def test_transformers_backend_answers_in_the_loop(demos, tmp_path):
 
 
 def test_missing_inputs_give_clear_errors(tmp_path):
-    with pytest.raises(ValueError, match=r"hd70k.jsonl: no cleaned dataset 'hd70k'; run .*clean"):
+    with pytest.raises(ValueError, match=r"hd70k.jsonl: no cleaned dataset 'hd70k' .*rerun clean"):
         run_annotation(PRESET, tmp_path, ("hcot",))
     cfg = replace(PRESET.annotate, l2="transformers")
     with pytest.raises(ValueError, match="model_path is empty"):

@@ -10,16 +10,32 @@ Public names:
 - `io`: `write_atomic` (temporary file, fsync, rename) and BOM-tolerant text reading;
 - `config`, `config_demos`, `config_annotate`: one dataclass config per component, the presets;
 - `datasets`: the table of the paper's datasets (HD-70k/50k/35k, C16, C05, Val);
-- `runs`: where a preset's outputs live (`runs/<preset>[-seed<N>]`).
+- `runs`: where a preset's outputs live (`runs/<preset>[-seed<N>]`);
+- `stage`, `manifest`, `lock`, `faults`: the one stage mechanism every stage runs through
+  (`run_stage`, the `STAGES` table; manifests with checksums; the run folder's lock;
+  fault-injection points for the kill tests).
 
 Data flow: `data/*.csv` -> `layout` (checked, with file and line in every error); a preset name ->
 `config.get_preset` -> a frozen `Preset` that every stage reads; records and files go out through
-`io.write_atomic`. Nothing here imports `clcot_kit.sim`, `.demos` or `.hcot`.
+`io.write_atomic`, and each stage's folder through `stage.run_stage` (staged, swapped in whole,
+with a manifest). Nothing here imports `clcot_kit.sim`, `.demos` or `.hcot`.
 """
 
 from __future__ import annotations
 
-from clcot_kit.core import actions, config, datasets, io, layout, records, runs
+from clcot_kit.core import (
+    actions,
+    config,
+    datasets,
+    faults,
+    io,
+    layout,
+    lock,
+    manifest,
+    records,
+    runs,
+    stage,
+)
 from clcot_kit.core.actions import ACTION_NAMES, check_action
 from clcot_kit.core.config import Preset, get_preset
 from clcot_kit.core.io import write_atomic
@@ -35,13 +51,17 @@ __all__ = [
     "check_action",
     "config",
     "datasets",
+    "faults",
     "get_preset",
     "io",
     "layout",
     "load_episodes",
+    "lock",
+    "manifest",
     "records",
     "run_dir",
     "runs",
     "save_episodes",
+    "stage",
     "write_atomic",
 ]

@@ -10,6 +10,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from clcot_kit.core import faults
+
 
 def write_atomic(path: str | Path, data: str | bytes) -> Path:
     """Write text or bytes to `path` through a temporary file and a rename (never half-written)."""
@@ -22,7 +24,9 @@ def write_atomic(path: str | Path, data: str | bytes) -> Path:
             f.flush()
             os.fsync(f.fileno())  # on disk before the rename: a power cut leaves old or new
         os.chmod(tmp, 0o644)  # mkstemp makes files private; artefacts are meant to be shared
+        faults.point(f"write_atomic: before rename ({path.name})")
         os.replace(tmp, path)
+        faults.point(f"write_atomic: after rename ({path.name})")
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -155,9 +155,20 @@ class Trajectory:
 
 # ---- files ------------------------------------------------------------------------------------
 def save_episodes(path: str | Path, records: list[EpisodeRecord]) -> Path:
-    """Write episode records as JSON Lines (one record per line), atomically."""
+    """Write episode records as JSON Lines (one record per line), atomically; an episode id that
+    appears twice raises (a downstream stage would count it twice)."""
+    check_unique_ids([r.episode_id for r in records], f"{path}: episode")
     text = "".join(json.dumps(r.to_dict(), sort_keys=True) + "\n" for r in records)
     return write_atomic(path, text)
+
+
+def check_unique_ids(ids: list[str], what: str) -> None:
+    """Raise ValueError naming the first id that appears twice (`what` names the file and kind)."""
+    seen: set[str] = set()
+    for i, item in enumerate(ids):
+        if item in seen:
+            raise ValueError(f"{what} id {item!r} appears twice (record {i + 1}); ids are unique")
+        seen.add(item)
 
 
 def load_episodes(path: str | Path) -> list[EpisodeRecord]:

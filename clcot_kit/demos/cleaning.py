@@ -32,9 +32,11 @@ trajectories, filter non-navigable starting positions, and cap all episodes to a
    generalisation (in the paper C16 + C05 = cleaned HD-35k). clcot_kit.demos.table_one cuts the
    rows, guards them against leakage and lays them out as Table I.
 
-`run_cleaning(preset, out)` does all of it on `out/demos/raw/{train,val}.jsonl` and writes
-`out/demos/clean/`: one JSONL per dataset, `table_one.md` and `summary.json`, byte-identical for the
-same inputs.
+`run_cleaning(preset, out)` (the `clean` stage) does all of it on `out/demos/raw/{train,val}.jsonl`
+and writes `out/demos/clean/`: one JSONL per dataset, `table_one.md` and `summary.json`,
+byte-identical for the same inputs. It refuses raw demonstrations that are unfinished, out of date
+or damaged (clcot_kit.core.stage checks the demos manifest), and a demo id that appears twice
+(naming `file:line`); `clean_folder` is the same work on any two folders, without the checks.
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ import numpy as np
 
 from clcot_kit.core.config import Preset
 from clcot_kit.core.io import write_atomic
-from clcot_kit.core.runs import stage_command
+from clcot_kit.core.stage import StageRun, run_stage
 from clcot_kit.demos import files as demo_store
 from clcot_kit.demos.record import Demo
 from clcot_kit.demos.table_one import (
@@ -262,18 +264,29 @@ def clean_sources(raw: dict[str, list[Demo]], preset: Preset) -> dict[str, Clean
 
 
 # ---- the pipeline stage -----------------------------------------------------------------------
-def run_cleaning(preset: Preset, out: str | Path) -> dict:
-    """Clean `out/demos/raw/{train,val}.jsonl` into `out/demos/clean/` (see the module docstring);
-    return a short summary: cleaned count per dataset and removals per reason."""
-    raw_dir, clean_dir = Path(out) / "demos" / "raw", Path(out) / "demos" / "clean"
+def run_cleaning(preset: Preset, out: str | Path, force: bool = False) -> dict:
+    """The `clean` stage: `out/demos/raw/` (complete, current and intact, or it refuses) cleaned
+    into `out/demos/clean/` through clcot_kit.core.stage; returns a short summary."""
+    out = Path(out)
+    build = partial(_clean_stage, preset, out / "demos" / "raw")
+    return run_stage("clean", preset, out, build, force=force)
+
+
+def _clean_stage(preset: Preset, raw_dir: Path, stage: StageRun) -> dict:
+    return clean_folder(preset, raw_dir, stage.staging)
+
+
+def clean_folder(preset: Preset, raw_dir: Path, clean_dir: Path) -> dict:
+    """Clean `raw_dir/{train,val}.jsonl` into `clean_dir` (see the module docstring): one JSONL
+    per dataset, table_one.md, summary.json. Returns cleaned counts and removals per reason."""
     raw = {}
     for split in ("train", "val"):
         path = raw_dir / f"{split}.jsonl"
         if not path.is_file():
-            raise ValueError(
-                f"no raw demonstrations {path}; run `{stage_command('demos', preset, out)}` first"
-            )
-        raw[split] = list(demo_store.DemoSet(path, errors="raise"))
+            raise ValueError(f"no raw demonstrations {path}")
+        demo_set = demo_store.DemoSet(path, errors="raise")
+        demo_set.check_unique()  # names file:line; clean() itself only sees demos
+        raw[split] = list(demo_set)
     cleaned = clean_sources(raw, preset)
     datasets = datasets_from(raw, {split: result.kept for split, result in cleaned.items()}, preset)
     for ds in datasets.values():

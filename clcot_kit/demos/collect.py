@@ -21,10 +21,12 @@ remove:
 - episodes over the task's step cap: collection runs to `DemoConfig.raw_max_steps`, as people
   were not cut off.
 
-Collection runs in parallel (`DemoConfig.workers`, 0 = every core) with a progress bar and is
-resumable: a demonstration's frames are written before its line, lines are appended in episode
-order, and a restarted collection skips the ids already in the file
-(clcot_kit.demos.files.DemoWriter drops a partial last line). Every demonstration depends only on
+Collection runs in parallel (`DemoConfig.workers`, 0 = every core) with a progress bar. It is a
+stage of clcot_kit.core.stage: it writes into `demos/raw.staging/`, swapped in when complete, and
+is resumable there. A demonstration's frames are written before its line, and the line records
+their checksum. A restarted collection keeps the lines whose frames are intact
+(clcot_kit.demos.files.DemoWriter drops a partial last line and repeated ids, naming the line) and
+collects the rest; each file is then put back in task order. Every demonstration depends only on
 the preset, its seed and its episode, so the files are the same whatever the number of workers
 or interruptions.
 """
@@ -35,16 +37,21 @@ import json
 import math
 import multiprocessing as mp
 import os
+import warnings
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
+from clcot_kit.core import faults
 from clcot_kit.core.actions import STOP
 from clcot_kit.core.config import Preset
 from clcot_kit.core.io import write_atomic
+from clcot_kit.core.manifest import file_sha256
 from clcot_kit.core.records import EpisodeRecord, Trajectory
+from clcot_kit.core.stage import StageRun, run_stage
 from clcot_kit.demos.files import DemoSet, DemoWriter, load_demos
 from clcot_kit.demos.record import Demo
 from clcot_kit.demos.rollout import DemoTask, ReplayAgent, make_demonstrator, run_demo
@@ -163,11 +170,13 @@ def _init_worker() -> None:
 def collect_file(
     preset: Preset, tasks: list[DemoTask], jsonl: Path, desc: str, workers: int | None = None
 ) -> int:
-    """Collect `tasks` into `jsonl` (resuming: ids already there are skipped). Returns how many
-    demonstrations were collected now."""
+    """Collect `tasks` into `jsonl`, resuming: lines already there whose frames are intact are
+    kept, the rest collected; the file ends in task order. Returns how many were collected now.
+    (Whether the file was made with the same preset is the stage's manifest's business.)"""
     frames_dir = jsonl.parent / "frames" / jsonl.stem
     with DemoWriter(jsonl) as writer:
         _check_resumable(preset, jsonl, tasks, writer.done_ids)
+        _drop_damaged(writer)
         todo = [t for t in tasks if t.demo_id not in writer.done_ids]
         jobs = [
             (
@@ -181,16 +190,14 @@ def collect_file(
         n = workers if workers is not None else (preset.demos.workers or os.cpu_count() or 1)
         bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="demo")
         if n <= 1 or len(jobs) <= 1:
-            results = map(_work, jobs)
-            for d in results:
-                writer.append(Demo.from_dict(d))
-                bar.update()
+            for d in map(_work, jobs):
+                _append(writer, d, bar)
         else:
             with mp.get_context("spawn").Pool(n, initializer=_init_worker) as pool:
                 for d in pool.imap(_work, jobs, chunksize=1):  # in order: files do not depend on n
-                    writer.append(Demo.from_dict(d))
-                    bar.update()
+                    _append(writer, d, bar)
         bar.close()
+        writer.reorder([t.demo_id for t in tasks])  # re-collected demos go back to their place
     return len(todo)
 
 
@@ -223,16 +230,45 @@ def _check_resumable(preset: Preset, jsonl: Path, tasks: list[DemoTask], done: s
             )
 
 
-def collect_demos(preset: Preset, out: Path) -> dict:
-    """Collect the raw human-like and oracle demonstrations of both splits (resumable)."""
-    raw = out / "demos" / "raw"
-    collected = {}
+def _append(writer: DemoWriter, d: dict, bar) -> None:
+    writer.append(Demo.from_dict(d))
+    faults.point("demos: line appended")
+    bar.update()
+
+
+def _drop_damaged(writer: DemoWriter) -> None:
+    """Drop the lines whose frames file is missing or no longer matches its checksum (each named
+    in a warning), so that those demos are collected again."""
+    bad = {}
+    for lineno, demo in writer.lines():
+        frames = demo.frames
+        if frames is not None:
+            path = writer.path.parent / frames["file"]
+            if not path.is_file():
+                bad[demo.demo_id] = f"{lineno}: frames {frames['file']} are missing"
+            elif frames.get("sha256") != file_sha256(path):
+                bad[demo.demo_id] = f"{lineno}: frames {frames['file']} are damaged"
+    for message in bad.values():
+        warnings.warn(f"{writer.path}:{message}; collecting that demo again", stacklevel=3)
+    writer.drop(set(bad))
+
+
+def collect_demos(preset: Preset, out: Path, force: bool = False) -> dict:
+    """The `demos` stage: the raw human-like and oracle demonstrations of both splits, into
+    out/demos/raw/ (resumable; see clcot_kit.core.stage)."""
+    return run_stage("demos", preset, out, partial(_collect_stage, preset), force=force)
+
+
+def _collect_stage(preset: Preset, stage: StageRun) -> dict:
+    raw = stage.staging
+    tasks = {}
     for split in ("train", "val"):
-        human, oracle = raw_tasks(preset, split)
-        collected[split] = collect_file(preset, human, raw / f"{split}.jsonl", f"human {split}")
-        collected[f"oracle_{split}"] = collect_file(
-            preset, oracle, raw / f"oracle_{split}.jsonl", f"oracle {split}"
-        )
+        tasks[split], tasks[f"oracle_{split}"] = raw_tasks(preset, split)
+    stage.expect({f"{name}.jsonl": len(t) for name, t in tasks.items()})
+    collected = {}
+    for name, todo in tasks.items():
+        desc = name.replace("oracle_", "oracle ") if "oracle" in name else f"human {name}"
+        collected[name] = collect_file(preset, todo, raw / f"{name}.jsonl", desc)
     summary = summarize_raw(preset, raw)
     write_atomic(raw / "summary.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
     write_atomic(raw / "demonstrators.md", demonstrator_table(summary) + "\n")

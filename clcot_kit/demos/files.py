@@ -2,7 +2,8 @@
 
 * `<name>.jsonl` - one `Demo.to_json_line()` per line (clcot_kit.demos.record). A line is appended,
   flushed and fsync'ed as one unit (`DemoWriter`), so a crash loses at most the line being
-  written, and `DemoWriter` removes that partial line when the collection resumes.
+  written, and `DemoWriter` removes that partial line (and any repeated id) when the collection
+  resumes. Each line records its frames file's SHA-256 (`frames.sha256`).
 * `frames/<name>/<demo_id>.npz` - RGB (T, H, W, 3) uint8 and depth (T, H, W) uint16 millimetres
   in a deflate-compressed zip that `np.load` reads. It is written with a fixed timestamp, so the
   same arrays always give the same bytes (reproducible artefacts, cacheable by hash).
@@ -96,9 +97,10 @@ def _read_npy(data: bytes) -> np.ndarray:
 class DemoWriter:
     """Append demos to a JSONL file, one fsync'ed line each, so a collection can resume.
 
-    On open, a partial last line left by a crash (no trailing newline, or not valid JSON) is
-    removed (the file is rewritten atomically) with a warning; `done_ids` then lists every demo
-    already in the file, so a resumed collection skips them.
+    On open, the file is repaired (rewritten atomically, with a warning naming `file:line`): a
+    partial last line left by a crash (no trailing newline, or not valid JSON) is removed, and so
+    is every line repeating an earlier line's demo id (two runs appending at once, a paste).
+    `done_ids` then lists every demo in the file, so a resumed collection skips them.
 
     Contract: write a demo's frames file (`save_frames`) *before* `append(demo)`. A line is then
     never on disk without its frames; a crash between the two leaves only an orphan frames file,
@@ -108,6 +110,7 @@ class DemoWriter:
     def __init__(self, jsonl_path: str | Path) -> None:
         self.path = Path(jsonl_path)
         self.done_ids: set[str] = set()
+        self._lines: list[bytes] = []
         self._repair_and_index()
         self._file = open(self.path, "ab")  # noqa: SIM115 - closed by close() / __exit__
 
@@ -116,22 +119,56 @@ class DemoWriter:
         if not self.path.exists():
             return
         lines = self.path.read_bytes().splitlines(keepends=True)
+        first_at: dict[str, int] = {}
         for lineno, line in enumerate(lines, start=1):
             problem = _line_problem(line)
             if problem and lineno == len(lines):
-                write_atomic(self.path, b"".join(lines[:-1]))
-                warnings.warn(
-                    f"{self.path}:{lineno}: removed a partial line ({problem}), "
-                    "left by an interrupted write; that demo will be collected again",
-                    stacklevel=3,
-                )
+                self._warn(lineno, f"removed a partial line ({problem}), left by an interrupted "
+                           "write; that demo will be collected again")  # fmt: skip
             elif problem:
                 raise ValueError(
                     f"{self.path}:{lineno}: {problem}; only the last line can be "
                     "repaired automatically, fix or remove this one"
                 )
             elif line.strip():
-                self.done_ids.add(json.loads(line)["demo_id"])
+                demo_id = json.loads(line)["demo_id"]
+                if demo_id in first_at:
+                    self._warn(lineno, f"removed a repeated line of demo {demo_id!r} (first at "
+                               f"line {first_at[demo_id]})")  # fmt: skip
+                    continue
+                first_at[demo_id] = lineno
+                self._lines.append(line)
+        self.done_ids = set(first_at)
+        if len(self._lines) != sum(1 for line in lines if line.strip()):
+            write_atomic(self.path, b"".join(self._lines))
+
+    def _warn(self, lineno: int, message: str) -> None:
+        warnings.warn(f"{self.path}:{lineno}: {message}", stacklevel=4)
+
+    def lines(self) -> Iterator[tuple[int, Demo]]:
+        """(line number, demo) of every line in the file, parsed and validated."""
+        for lineno, line in enumerate(self._lines, start=1):
+            yield lineno, Demo.from_dict(json.loads(line), where=f"{self.path}:{lineno}")
+
+    def drop(self, demo_ids: set[str]) -> None:
+        """Remove these demos' lines (the file is rewritten atomically)."""
+        if demo_ids & self.done_ids:
+            keep = [ln for ln in self._lines if json.loads(ln)["demo_id"] not in demo_ids]
+            self._rewrite(keep)
+
+    def reorder(self, order: list[str]) -> None:
+        """Put the lines in the order of `order` (ids not in it last, in file order)."""
+        rank = {demo_id: i for i, demo_id in enumerate(order)}
+        lines = sorted(self._lines, key=lambda ln: rank.get(json.loads(ln)["demo_id"], len(rank)))
+        if lines != self._lines:
+            self._rewrite(lines)
+
+    def _rewrite(self, lines: list[bytes]) -> None:
+        self._file.close()
+        write_atomic(self.path, b"".join(lines))
+        self._lines = list(lines)
+        self.done_ids = {json.loads(ln)["demo_id"] for ln in lines}
+        self._file = open(self.path, "ab")  # noqa: SIM115
 
     def append(self, demo: Demo) -> None:
         """Write one demo as one line, then flush and fsync it; a duplicate id raises."""
@@ -147,6 +184,7 @@ class DemoWriter:
         self._file.write(line.encode())
         self._file.flush()
         os.fsync(self._file.fileno())
+        self._lines.append(line.encode())
         self.done_ids.add(demo.demo_id)
 
     def close(self) -> None:
@@ -247,6 +285,18 @@ class DemoSet:
     def ids(self) -> list[str]:
         """Demo ids in file order."""
         return [demo.demo_id for demo in self]
+
+    def check_unique(self) -> None:
+        """Raise ValueError naming `file:line` if a demo id appears on two lines."""
+        first_at: dict[str, int] = {}
+        for i, demo in enumerate(self):
+            lineno = self._index[i][0]
+            if demo.demo_id in first_at:
+                raise ValueError(
+                    f"{self.path}:{lineno}: demo id {demo.demo_id!r} appears twice (first at "
+                    f"line {first_at[demo.demo_id]}); each demo must appear once"
+                )
+            first_at[demo.demo_id] = lineno
 
     def frames(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """(rgb, depth) of demo i, its frames file resolved against the JSONL file's folder."""

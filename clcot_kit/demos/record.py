@@ -265,6 +265,8 @@ def _frames_ref(value: object, where: str) -> dict | None:
     _check_keys(value, where, _FRAME_KINDS, "frames")
     for key, kind in _FRAME_KINDS.items():
         _check(where, f"frames.{key}", value[key], kind)
+    if "sha256" in value:  # collected demos carry their frames' checksum; older ones may not
+        _check(where, "frames.sha256", value["sha256"], "name")
     return dict(value)
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from clcot_kit.core.config import Preset
+from clcot_kit.core.manifest import file_sha256
 from clcot_kit.core.records import EpisodeRecord
 from clcot_kit.demos.files import save_frames
 from clcot_kit.demos.oracle import ShortestPathOracle
@@ -118,6 +119,7 @@ def run_demo(
             "count": len(rgb),
             "height": rgb[0].shape[0],
             "width": rgb[0].shape[1],
+            "sha256": file_sha256(frames_path),  # so a resume or a reader can tell damage
         }
     trajectory = env.trajectory
     return Demo(

@@ -4,8 +4,9 @@ For every demonstration of the cleaned training sets (AnnotateConfig.datasets) t
 (annotate.select_steps) are annotated once by the hidden H-CoT pass, their frames written as PNG,
 and one sample per step and variant written to runs/<preset>/qa/<variant>/samples.jsonl, with
 qa/datasets.json naming each dataset's demos and an InternVL export of one dataset beside it
-(clcot_kit.hcot.qa lists the files). Images are written to a fresh folder that replaces qa/images
-only when all are done, so an interrupted run never leaves images of another run beside new text.
+(clcot_kit.hcot.qa lists the files). It is a stage of clcot_kit.core.stage: everything is written
+into qa.staging/ (one part file per annotated demo, so an interrupted run resumes per demo), which
+replaces qa/ whole only when complete, so images of one run never sit beside another's text.
 
 Before anything runs, `check_annotate_config` checks the config: each round's answerer against its
 registry (clcot_kit.hcot.answerers), the variant against data/prompts, the dataset names against
@@ -21,19 +22,21 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import shutil
 from collections import Counter
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from clcot_kit.core import datasets as spec
-from clcot_kit.core import layout
+from clcot_kit.core import faults, layout
 from clcot_kit.core.config import AnnotateConfig, Preset
 from clcot_kit.core.io import write_atomic
-from clcot_kit.core.runs import stage_command
-from clcot_kit.demos.files import load_demos
+from clcot_kit.core.stage import STAGES, StageRun, run_stage, spec_folder
+from clcot_kit.demos.files import DemoSet
 from clcot_kit.demos.record import Demo
 from clcot_kit.hcot import prompts as pr
 from clcot_kit.hcot.annotate import (
@@ -118,8 +121,10 @@ def annotate_demo(annotator: Annotator, demo: Demo, preset: Preset, image_root: 
             path = image_root / image_path(demo.demo_id, step).removeprefix("images/")
             path.parent.mkdir(parents=True, exist_ok=True)
             stride = cfg.image_stride
-            # a plain write: the whole folder is fresh and replaces qa/images only when complete
+            # a plain write: the staging folder replaces qa/ only when complete, and a demo
+            # interrupted half-way is annotated again from its first image
             path.write_bytes(png_bytes(frame.rgb[::stride, ::stride]))
+            faults.point("annotate: image written")
         yield step, notes
 
 
@@ -168,49 +173,92 @@ def make_sample(notes: StepNotes, demo: Demo, step: int, template: pr.Template) 
     )
 
 
-def run_annotation(preset: Preset, out: Path, variants: tuple[str, ...] | None = None) -> dict:
+def run_annotation(
+    preset: Preset, out: Path, variants: tuple[str, ...] | None = None, force: bool = False
+) -> dict:
     """The `annotate` stage: every configured cleaned dataset, in each variant (default: the
-    config's variant), written under out/qa/. Returns a short summary per variant."""
+    config's variant), written under out/qa/ through clcot_kit.core.stage (staged, swapped in
+    whole, resumable per demonstration). Returns a short summary per variant."""
     check_annotate_config(preset.annotate)
-    variants = variants or (preset.annotate.variant,)
+    variants = tuple(variants or (preset.annotate.variant,))
     templates = {v: pr.load_template(v) for v in variants}
-    datasets = _load_datasets(preset, out)
-    annotator = make_annotator(preset, out)
-    qa_root = out / "qa"
+    pr.load_suggestions()  # a bad table is an error now, before anything is written
+    build = partial(_annotate_stage, preset, out, templates)
+    params = {"variants": list(variants)}
+    return run_stage("annotate", preset, out, build, params=params, force=force)
+
+
+def _annotate_stage(preset: Preset, out: Path, templates: dict, stage: StageRun) -> dict:
+    clean_dir, knowledge_dir = out / "demos" / "clean", out / "knowledge"
+    return annotate_folder(preset, clean_dir, stage.staging, tuple(templates), knowledge_dir,
+                           on_start=stage.expect)  # fmt: skip
+
+
+def annotate_folder(
+    preset: Preset,
+    clean_dir: Path,
+    qa_dir: Path,
+    variants: tuple[str, ...],
+    knowledge_dir: Path | None = None,
+    on_start=None,
+) -> dict:
+    """The annotate stage's work on any two folders, without the stage's checks: the cleaned
+    datasets of `clean_dir` annotated into `qa_dir`, resuming the demos already in
+    `qa_dir/parts/`. `on_start({"parts": n})` is told how many demos there are to annotate."""
+    templates = {v: pr.load_template(v) for v in variants}
+    datasets = _load_datasets(preset, clean_dir)
     unique = {d.demo_id: d for demos in datasets.values() for d in demos}
-    fresh = qa_root / "images.partial"
-    shutil.rmtree(fresh, ignore_errors=True)  # what an interrupted run left
-    fresh.mkdir(parents=True)
-    steps: dict[str, list[tuple[int, StepNotes]]] = {}
-    for demo_id in tqdm(sorted(unique), desc=f"annotate {preset.name}"):
-        steps[demo_id] = list(annotate_demo(annotator, unique[demo_id], preset, fresh))
-    shutil.rmtree(qa_root / "images", ignore_errors=True)
-    fresh.rename(qa_root / "images")
+    parts = qa_dir / "parts"  # one file per annotated demo: what a resumed run skips
+    parts.mkdir(parents=True, exist_ok=True)
+    if on_start is not None:
+        on_start({"parts": len(unique)})
+    annotator = None  # built on first use: a resumed run with nothing left loads no model
+    done = {p.stem for p in parts.glob("*.json")}
+    for demo_id in tqdm(sorted(unique), desc=f"annotate {preset.name}", initial=len(done)):
+        if demo_id in done:
+            continue
+        annotator = annotator or Annotator(preset, None, cache_dir=knowledge_dir)
+        kept = list(annotate_demo(annotator, unique[demo_id], preset, qa_dir / "images"))
+        part = {"samples": {v: [make_sample(notes, unique[demo_id], step, t).to_dict()
+                                for step, notes in kept] for v, t in templates.items()},
+                "fallbacks": {sample_id(demo_id, step): notes.fallbacks for step, notes in kept},
+                "answerers": annotator.answerers}  # fmt: skip
+        write_atomic(parts / f"{demo_id}.json", json.dumps(part, sort_keys=True))
+        faults.point("annotate: demo done")
+    return _assemble(preset, qa_dir, templates, datasets, parts)
+
+
+def _assemble(preset, qa_root: Path, templates: dict, datasets: dict, parts: Path) -> dict:
+    """The per-demo parts -> samples.jsonl, summary and export per variant, datasets.json."""
+    loaded = [json.loads(p.read_text(encoding="utf-8")) for p in sorted(parts.glob("*.json"))]
     members = {name: sorted(d.demo_id for d in demos) for name, demos in datasets.items()}
     write_atomic(qa_root / "datasets.json", json.dumps(members, indent=1) + "\n")
-    fallbacks = {sample_id(demo_id, step): notes.fallbacks
-                 for demo_id, kept in steps.items() for step, notes in kept}  # fmt: skip
+    fallbacks = {k: v for part in loaded for k, v in part["fallbacks"].items()}
+    answerers = loaded[0]["answerers"] if loaded else {}
     summaries = {}
-    for variant, template in templates.items():
-        samples = [make_sample(notes, unique[demo_id], step, template)
-                   for demo_id in sorted(steps) for step, notes in steps[demo_id]]  # fmt: skip
-        written = _write_variant(preset, qa_root, template.name, samples, members, fallbacks,
-                                 annotator.answerers)  # fmt: skip
-        summaries[variant] = written
+    for variant in templates:
+        where = f"{parts}: variant {variant}"
+        samples = [Sample.from_dict(d, where, tuple(templates))
+                   for part in loaded for d in part["samples"][variant]]  # fmt: skip
+        summaries[variant] = _write_variant(
+            preset, qa_root, variant, samples, members, fallbacks, answerers
+        )
+    shutil.rmtree(parts)
     return summaries
 
 
-def _load_datasets(preset: Preset, out: Path) -> dict[str, list[Demo]]:
-    clean = out / "demos" / "clean"
+def _load_datasets(preset: Preset, clean: Path) -> dict[str, list[Demo]]:
     datasets = {}
     for name in preset.annotate.datasets:
         path = clean / f"{name}.jsonl"
         if not path.exists():
             raise ValueError(
-                f"{path}: no cleaned dataset {name!r}; run `{stage_command('clean', preset, out)}` "
-                f"first (annotate.datasets = {preset.annotate.datasets})"
+                f"{path}: no cleaned dataset {name!r} (annotate.datasets = "
+                f"{preset.annotate.datasets}); rerun clean"
             )
-        datasets[name] = load_demos(path)
+        demo_set = DemoSet(path)
+        demo_set.check_unique()  # a repeated line would enter datasets.json twice
+        datasets[name] = list(demo_set)
     return datasets
 
 
@@ -233,13 +281,30 @@ def _write_variant(preset, qa_root, variant, samples, members, fallbacks, answer
             "auroc": per_dataset[first]["auroc"]}  # fmt: skip
 
 
-def export_dataset(preset: Preset, out: Path, variant: str, dataset: str) -> Path:
-    """Write (and check) the InternVL chat JSONL of one annotated dataset in one variant."""
+def export_dataset(
+    preset: Preset, out: Path, variant: str, dataset: str, force: bool = False
+) -> Path:
+    """The `export` stage: one annotated dataset in one variant as checked InternVL chat JSONL, in
+    out/exports/<variant>-<dataset>/ with an InternVL meta file whose `root` is qa/ (the folder
+    the image paths are relative to). Returns the JSONL's path."""
     pr.check_variant(variant)
     check_training_dataset(dataset, "export --dataset")
+    params = {"variant": variant, "dataset": dataset}
+    build = partial(_export_stage, out, variant, dataset)
+    run_stage("export", preset, out, build, params=params, force=force)
+    return spec_folder(STAGES["export"], out, params) / f"{dataset}.internvl.jsonl"
+
+
+def _export_stage(out: Path, variant: str, dataset: str, stage: StageRun) -> dict:
     qa_root = out / "qa"
     samples = load_dataset(qa_root, variant, dataset)
-    return export_internvl(samples, qa_root / variant / f"{dataset}.internvl.jsonl", qa_root)
+    name = f"{dataset}.internvl.jsonl"
+    export_internvl(samples, stage.staging / name, qa_root)
+    root = os.path.relpath(qa_root, stage.folder)  # "../../qa": the run folder can move
+    meta = {f"{variant}_{dataset}": {"root": Path(root).as_posix(), "annotation": name,
+            "data_augment": False, "repeat_time": 1, "length": len(samples)}}  # fmt: skip
+    write_atomic(stage.staging / "meta.json", json.dumps(meta, indent=1) + "\n")
+    return {"samples": len(samples), "file": str(stage.folder / name)}
 
 
 def check_seen_only(samples: list[Sample], where: Path) -> None:

@@ -12,6 +12,9 @@ Files under runs/<preset>/qa/:
                                        "image" is relative to the qa folder
     <variant>/<dataset>.internvl.jsonl a dataset's conversations in InternVL's chat format
     <variant>/summary.json             per dataset: counts, per-round errors, confidence statistics
+    manifest.json                      the annotate stage's manifest (clcot_kit.core.stage)
+
+`python -m clcot_kit export` writes other datasets to runs/<preset>/exports/<variant>-<dataset>/.
 
 The cleaned datasets overlap (HD-35k's demos are mostly HD-70k's), so samples are stored once and a
 dataset is a list of demo ids: `load_dataset(qa_root, variant, dataset)` reads one.
@@ -30,6 +33,7 @@ import numpy as np
 
 from clcot_kit.core.actions import ACTION_NAMES
 from clcot_kit.core.io import write_atomic
+from clcot_kit.core.records import check_unique_ids
 from clcot_kit.core.runs import command_for_folder
 from clcot_kit.demos.record import _short  # the same shortened repr in every file-checking message
 from clcot_kit.hcot.confidence import ALIGNMENTS
@@ -180,7 +184,9 @@ def wrong_mask(samples: list[Sample], kind: str) -> np.ndarray:
 
 # ---- files -----------------------------------------------------------------------------------
 def save_samples(path: str | Path, samples: list[Sample]) -> Path:
-    """Write samples as JSON Lines (atomically: a temp file, then a rename)."""
+    """Write samples as JSON Lines (atomically: a temp file, then a rename); a sample id that
+    appears twice raises."""
+    check_unique_ids([s.sample_id for s in samples], f"{path}: sample")
     return write_atomic(Path(path), "".join(s.to_json_line() for s in samples))
 
 
