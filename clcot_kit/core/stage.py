@@ -42,7 +42,7 @@ from clcot_kit.core.manifest import (
     remove_temp_files,
     verify,
 )
-from clcot_kit.core.runs import stage_command
+from clcot_kit.core.runs import RUNS_DIR, stage_command
 
 SIM = ("house", "agent", "camera", "nav", "task", "splits")
 """The preset sections every simulated stage depends on (the houses and the embodiment)."""
@@ -363,8 +363,12 @@ def _progress(staging: Path, spec: StageSpec) -> str:
 
 
 def _show(path: Path) -> str:
-    """A path as messages show it: relative to the working folder when inside it."""
-    try:
-        return Path(path).resolve().relative_to(Path.cwd().resolve()).as_posix()
-    except ValueError:
-        return str(path)
+    """A path as messages show it: relative to the working folder, or to the repository (a
+    notebook runs in notebooks/), when inside it; absolute otherwise."""
+    path = Path(path).resolve()
+    for base in (Path.cwd().resolve(), RUNS_DIR.resolve().parent):
+        try:
+            return path.relative_to(base).as_posix()
+        except ValueError:
+            continue
+    return str(path)

@@ -189,14 +189,16 @@ def collect_file(
         ]
         n = workers if workers is not None else (preset.demos.workers or os.cpu_count() or 1)
         bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="demo")
-        if n <= 1 or len(jobs) <= 1:
-            for d in map(_work, jobs):
-                _append(writer, d, bar)
-        else:
-            with mp.get_context("spawn").Pool(n, initializer=_init_worker) as pool:
-                for d in pool.imap(_work, jobs, chunksize=1):  # in order: files do not depend on n
+        try:  # the bar closed on Ctrl-C too, so the CLI's one-line message starts a fresh line
+            if n <= 1 or len(jobs) <= 1:
+                for d in map(_work, jobs):
                     _append(writer, d, bar)
-        bar.close()
+            else:
+                with mp.get_context("spawn").Pool(n, initializer=_init_worker) as pool:
+                    for d in pool.imap(_work, jobs, chunksize=1):  # in order: files as for n = 1
+                        _append(writer, d, bar)
+        finally:
+            bar.close()
         writer.reorder([t.demo_id for t in tasks])  # re-collected demos go back to their place
     return len(todo)
 
