@@ -119,7 +119,7 @@ def run(root: Path, fault: str = "", log: Path | None = None, timed=None) -> Run
     start = time.monotonic()
     proc = subprocess.Popen(
         cmd, cwd=REPO, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        start_new_session=True,
+        start_new_session=True, preexec_fn=_ctrl_c_works,
     )  # fmt: skip
     lines: list[tuple[float, str]] = []
     reader = threading.Thread(target=_read, args=(proc, lines, start))
@@ -139,6 +139,12 @@ def run(root: Path, fault: str = "", log: Path | None = None, timed=None) -> Run
     if log and log.exists():
         points = [tuple(line.split("\t", 1)) for line in log.read_text().splitlines()]
     return Run(rc, "".join(line for _, line in lines), _marks(lines), points, seconds, orphans)
+
+
+def _ctrl_c_works() -> None:
+    """In the child: a run started from a background job (`make test &`, some CI runners)
+    inherits SIGINT ignored, and Python then raises no KeyboardInterrupt: restore the default."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _read(proc: subprocess.Popen, lines: list, start: float) -> None:

@@ -43,6 +43,8 @@ def point(label: str) -> None:
     if spec:
         stage, n, sig = parse_fault(spec)
         if stage == _stage and n == _count:
+            if sig == "INT":  # a run started in the background inherits SIGINT ignored
+                signal.signal(signal.SIGINT, signal.default_int_handler)
             os.kill(os.getpid(), signal.SIGINT if sig == "INT" else signal.SIGKILL)
 
 
