@@ -46,8 +46,10 @@ def make_scene(objects=(), size=(4.0, 4.0), inner_walls=(), rooms=None) -> Scene
     return Scene("test_room", 0, w, d, 2.5, rooms, [], boxes)
 
 
-def camera(scene: Scene, h: int = 65, w: int = 65, fog: float = 0.0) -> Camera:
-    return Camera(scene, CameraConfig(height=h, width=w, fog=fog, camera_height=CAM_H))
+def camera(scene: Scene, h: int = 65, w: int = 65, fog: float = 0.0, grain: float = 0.0) -> Camera:
+    """Without fog and grain by default, so colours can be worked out on paper."""
+    cfg = CameraConfig(height=h, width=w, fog=fog, camera_height=CAM_H, grain=grain)
+    return Camera(scene, cfg)
 
 
 def row_slopes(cam: Camera) -> np.ndarray:
@@ -293,3 +295,71 @@ def test_import_does_not_load_numba():
     code = "import sys, clcot_kit.sim.camera; print('numba' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# ---- looks: grain, patterns, lighting (clcot_kit.sim.appearance) -----------------------------
+def _wall_ahead(cam: Camera) -> np.ndarray:
+    """(H, 3) int colours of the centre column facing the x = 4 wall from (1, 2)."""
+    frame = cam.render(1.0, 2.0, 0.0, 0.0)
+    rows = np.flatnonzero(np.abs(frame.depth[:, 32] - 3.0) < 1e-3)
+    assert rows.size > 30
+    return frame.rgb[rows, 32].astype(int)
+
+
+def test_grain_darkens_by_at_most_its_strength_and_sticks_to_the_surface():
+    flat = _wall_ahead(camera(make_scene()))
+    cam = camera(make_scene(), grain=0.2)
+    grainy = _wall_ahead(cam)
+    assert (flat == WALL_RGB).all()
+    assert (grainy <= flat).all() and (grainy >= np.floor(0.8 * flat) - 1).all()
+    assert len({tuple(p) for p in grainy}) > 10  # not one flat colour
+    # the grain belongs to the wall: the same wall point keeps its value from another pose
+    near = cam.render(2.0, 2.0, 0.0, 0.0)
+    far = cam.render(1.0, 2.0, 0.0, 0.0)
+    assert np.array_equal(near.rgb[32, 32], far.rgb[32, 32])  # both see wall point (4, 2, 0.88)
+
+
+def _patterned(pattern: str, size: float) -> Scene:
+    scene = make_scene([(2.0, 1.0, 2.4, 3.0, 0.0, 2.0, (200, 200, 200), (200, 200, 200))])
+    box = scene.boxes[-1]
+    scene.boxes[-1] = Box(**{**box.__dict__, "pattern": pattern, "pattern_size": size})
+    return scene
+
+
+@pytest.mark.parametrize(
+    "pattern, size, axis",
+    [("panels", 0.3, "columns"), ("slats", 0.2, "columns"), ("seams", 0.25, "rows"),
+     ("stripes", 0.2, "rows"), ("weave", 0.1, "both"), ("tiles", 0.2, "both")],
+)  # fmt: skip
+def test_patterns_vary_along_their_axis_only(pattern, size, axis):
+    cam = camera(_patterned(pattern, size), h=97, w=97)
+    frame = cam.render(1.0, 2.0, 0.0, 0.0)  # the face at x = 2 fills the middle of the view
+    face = frame.rgb[30:70, 30:70, 0].astype(int)
+    assert (frame.instance[30:70, 30:70] == 5).all() and face.max() == 200
+    varies_in_rows = np.ptp(face, axis=0).max() > 0  # some column changes from row to row
+    varies_in_cols = np.ptp(face, axis=1).max() > 0
+    assert (varies_in_rows, varies_in_cols) == {
+        "columns": (False, True), "rows": (True, False), "both": (True, True)
+    }[axis]  # fmt: skip
+
+
+def test_unknown_pattern_or_missing_size_raises():
+    with pytest.raises(ValueError, match="unknown pattern 'zebra'.*plain"):
+        camera(_patterned("zebra", 0.1))
+    with pytest.raises(ValueError, match="'seams' needs pattern_size"):
+        camera(_patterned("seams", 0.0))
+
+
+def test_lighting_scales_colours_and_turns_the_side_shades():
+    from dataclasses import replace
+
+    from clcot_kit.sim.scene import Lighting
+
+    scene = make_scene()
+    lit = replace(scene, lighting=Lighting((1.0, 0.5, 0.25), 0.8, 0.5 * math.pi, (0.5,)))
+    ahead = camera(lit).render(1.0, 2.0, 0.0, 0.0).rgb[32, 32].astype(int)  # an x-facing wall
+    # tint x intensity x room gain, and at azimuth 90 degrees x-facing sides get the low shade
+    expected = np.array(WALL_RGB) * np.array([1.0, 0.5, 0.25]) * 0.8 * 0.5 * 0.78
+    assert np.abs(ahead - expected).max() <= 1
+    side = camera(lit).render(2.0, 1.0, 0.5 * math.pi, 0.0).rgb[32, 32].astype(int)  # y-facing
+    assert np.abs(side - expected / 0.78).max() <= 1

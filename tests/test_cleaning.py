@@ -129,8 +129,8 @@ def raw_with_defects(bad_starts):
 # ---- scene types and defects ------------------------------------------------------------------
 def test_scene_type_bins_houses_by_room_count():
     assert scene_type(get_world(HOUSE, TINY).scene) == "compact"  # 3 rooms
-    bins = {n: scene_type(SimpleNamespace(rooms=[None] * n)) for n in (4, 5, 7, 8, 12)}
-    assert bins == {4: "compact", 5: "medium", 7: "medium", 8: "large", 12: "large"}
+    bins = {n: scene_type(SimpleNamespace(rooms=[None] * n)) for n in (4, 7, 8, 9, 10, 14)}
+    assert bins == {4: "compact", 7: "compact", 8: "medium", 9: "medium", 10: "large", 14: "large"}
 
 
 def test_defects_are_found_from_the_world_not_from_planted(raw_with_defects):

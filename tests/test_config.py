@@ -13,7 +13,7 @@ def test_presets_differ_only_where_documented():
     assert (paper.camera.height, paper.camera.width) == (480, 640)
     assert paper.splits.n_train_scenes == 56 and paper.splits.n_val_scenes == 11
     assert paper.splits.subset_sizes == (28, 40, 56)
-    assert paper.house.max_rooms == 12 and paper.house.min_rooms == 4
+    assert paper.house.max_rooms == 14 and paper.house.min_rooms == 7
     assert small.agent == tiny.agent == paper.agent  # the embodiment is the paper's everywhere
     assert small.agent.radius == 0.18 and small.agent.forward_step == 0.25
     assert small.camera.hfov == 79.0 and small.task.max_steps == 500

@@ -16,13 +16,15 @@ from clcot_kit.hcot.detector import (
     detection_errors,
     ground_truth,
     load_confusions,
+    load_miss_rates,
     occluded_fraction,
 )
 from clcot_kit.sim.camera import Camera, Frame
 from clcot_kit.sim.scene import Box, Room, Scene
 
 PERFECT = DetectorConfig(
-    miss_small=0.0, miss_far=0.0, miss_occluded=0.0, confusion_rate=0.0, side_error_rate=0.0,
+    miss_small=0.0, miss_far=0.0, miss_occluded=0.0, category_miss_rate=0.0, confusion_rate=0.0,
+    side_error_rate=0.0,
     distance_noise=0.0, false_positive_rate=0.0, confidence_clear=50.0, confidence_noise=0.0,
 )  # fmt: skip
 
@@ -129,11 +131,18 @@ def test_misses_rise_with_occlusion():
     assert np.mean([5 not in s for s in seen]) == pytest.approx(0.8 * hidden, abs=0.08)
 
 
-def test_confusions_only_go_to_listed_partners():
+LOOKALIKES = "category,confused_with,probability\nsofa,seating,0.1\nsofa,bed,0.05\n"
+LOOKALIKES += "chair,stool,0.1\ntable,counter,0.1\nchair,none,0.5\n"
+
+
+def test_confusions_only_go_to_listed_partners(tmp_path):
     scene = make_scene(THREE)
     frame = render(scene)
-    table = load_confusions()
-    detector = SimulatedDetector(dataclasses.replace(PERFECT, confusion_rate=4.0))
+    path = tmp_path / "confusions.csv"
+    path.write_text(LOOKALIKES)
+    table = load_confusions(path)
+    cfg = dataclasses.replace(PERFECT, confusion_rate=4.0, confusions_path=str(path))
+    detector = SimulatedDetector(cfg)
     rng = np.random.default_rng(5)
     confused = 0
     for _ in range(200):
@@ -213,11 +222,28 @@ def test_detection_errors_counts_each_kind():
 
 
 def test_the_confusion_table_loads_every_category():
-    table = load_confusions()
-    assert set(table) == set(layout.CATEGORIES)
-    assert dict(table["chair"]) == {"stool": 0.04, "seating": 0.05}
-    assert table["plant"] == ()
-    assert all(sum(p for _, p in pairs) <= 1.0 for pairs in table.values())
+    table, misses = load_confusions(), load_miss_rates()
+    assert set(table) == set(layout.CATEGORIES) == set(misses)
+    assert all(other in layout.CATEGORIES for pairs in table.values() for other, _ in pairs)
+    assert all(sum(p for _, p in table[c]) + misses[c] <= 1.0 for c in table)
+    assert sum(misses.values()) > 0  # measured by benchmarks/perception_gap.py: some misses
+    text = (layout.DATA_DIR / "detector_confusions.csv").read_text()
+    assert text.startswith("# Measured by benchmarks/perception_gap.py")
+
+
+def test_a_category_miss_rate_row_misses_that_category(tmp_path):
+    path = tmp_path / "confusions.csv"
+    path.write_text(LOOKALIKES)
+    assert load_miss_rates(path)["chair"] == 0.5 and load_miss_rates(path)["sofa"] == 0.0
+    assert dict(load_confusions(path)["chair"]) == {"stool": 0.1}  # `none` is not a partner
+    scene = make_scene(THREE)
+    frame = render(scene)
+    for scale, expected in ((1.0, 0.5), (0.5, 0.25), (0.0, 0.0)):
+        cfg = dataclasses.replace(PERFECT, category_miss_rate=scale, confusions_path=str(path))
+        detector, rng = SimulatedDetector(cfg), np.random.default_rng(9)
+        seen = [{d.box_id for d in detector.detect(frame, scene, rng)} for _ in range(400)]
+        assert np.mean([5 not in s for s in seen]) == pytest.approx(expected, abs=0.07)  # chair
+        assert np.mean([4 not in s for s in seen]) == 0.0  # the sofa has no miss row
 
 
 @pytest.mark.parametrize(
@@ -227,6 +253,8 @@ def test_the_confusion_table_loads_every_category():
         ("chiar,sofa,0.1", "category", "allowed: chair"),
         ("chair,sofa,1.5", "probability", "not a probability"),
         ("chair,chair,0.1", "confused_with", "cannot be confused with itself"),
+        ("chair,none,0.95", "probability", "sum to"),
+        ("chair,nothing,0.1", "confused_with", "clothes, none"),
         ("chair,stool,0.1", "confused_with", "duplicate"),
         ("chair,sofa,0.95", "probability", "sum to"),
     ],

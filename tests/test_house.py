@@ -114,7 +114,9 @@ def test_objects_never_overlap_each_other_or_walls(houses):
             room = scene.rooms[a.room_id]
             assert room.x0 <= a.x0 < a.x1 <= room.x1 and room.y0 <= a.y0 < a.y1 <= room.y1
             cat = layout.CATEGORIES[a.category]
-            assert (a.category_id, a.z0, a.z1, a.color) == (cat.id, cat.z0, cat.z1, cat.color)
+            assert (a.category_id, a.z0, a.z1, a.pattern) == (cat.id, cat.z0, cat.z1, cat.pattern)
+            # instance colours vary around the category's (data/categories.csv `vary`)
+            assert np.allclose(a.color, cat.color, rtol=0.4, atol=2)
             assert a.placement in cat.placements
 
 

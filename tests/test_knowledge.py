@@ -167,11 +167,11 @@ def test_prior_relevance_sums_over_the_rooms_the_object_is_in(prior):
     assert [r for r in ROOMS if layout.OBJECT_PRIOR.get(r, "toilet").probability > 0] == [
         "bathroom"
     ]
-    assert prior.relevance("toilet", "towel") == pytest.approx(0.85)
+    assert prior.relevance("toilet", "towel") == pytest.approx(0.95)
     assert prior.relevance("toilet", "bed") == 0.0
     # A sofa: living rooms (p_in_house 0.85 x 0.95) and offices (0.35 x 0.15); cushions in both?
     living, office = 0.85 * 0.95, 0.35 * 0.15
-    expected = (living * 0.8 + office * 0.0) / (living + office)  # no cushion in offices
+    expected = (living * 0.9 + office * 0.0) / (living + office)  # no cushion in offices
     assert prior.relevance("sofa", "cushion") == pytest.approx(expected, abs=1e-12)
 
 

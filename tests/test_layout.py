@@ -47,14 +47,50 @@ def _distance(a, b) -> float:
     return float(np.linalg.norm(np.subtract(a, b, dtype=float)))
 
 
-def test_category_colours_are_distinct():
-    cats = list(layout.CATEGORIES.values())
-    for a, b in itertools.combinations(cats, 2):
+LOOK_ALIKES = {  # issue 11: look-alikes share colours and differ in shape, size or room
+    "cabinetry": ("cabinet", "chest_of_drawers", "counter"),
+    "upholstery": ("chair", "sofa", "stool", "seating"),
+    "flat": ("picture", "tv_monitor"),
+    "textile": ("towel", "clothes"),
+    "ceramic": ("sink", "toilet", "shower", "bathtub"),
+    "linen": ("cushion", "bed"),
+}
+
+
+def test_look_alikes_share_colours_and_differ_in_shape():
+    looks = layout.CATEGORIES.looks()
+    assert {k: v for k, v in looks.items() if len(v) > 1} == LOOK_ALIKES
+    for names in LOOK_ALIKES.values():
+        for a, b in itertools.combinations([layout.CATEGORIES[n] for n in names], 2):
+            assert (a.color, a.top_color) == (b.color, b.top_color), (a.name, b.name)
+            # learnable: a height profile or a footprint at least 14 cm apart, or another room
+            profile = max(abs(a.z0 - b.z0), abs(a.z1 - b.z1))
+            width = abs(sum(a.width) - sum(b.width)) / 2
+            assert profile >= 0.14 or width >= 0.14, (a.name, b.name)
+
+
+def test_different_looks_have_distinct_colours():
+    firsts = [layout.CATEGORIES[names[0]] for names in layout.CATEGORIES.looks().values()]
+    for a, b in itertools.combinations(firsts, 2):
         assert _distance(a.color, b.color) >= 45, (a.name, b.name)
-        both = _distance(a.color + a.top_color, b.color + b.top_color)
-        assert both >= 100, (a.name, b.name)
-    for c, r in itertools.product(cats, layout.ROOM_TYPES.values()):
+        assert _distance(a.color + a.top_color, b.color + b.top_color) >= 75, (a.name, b.name)
+    for c, r in itertools.product(firsts, layout.ROOM_TYPES.values()):
         assert _distance(c.color, r.wall_color) >= 40, (c.name, r.name)
+        assert _distance(c.color, r.floor_color) >= 20, (c.name, r.name)
+
+
+def test_patterns_and_variation_are_read():
+    sofa = layout.CATEGORIES["sofa"]
+    assert (sofa.look, sofa.pattern, sofa.pattern_size, sofa.vary) == (
+        "upholstery",
+        "seams",
+        0.42,
+        0.12,
+    )
+    assert layout.CATEGORIES["toilet"].pattern == "plain"
+    for c in layout.CATEGORIES.values():
+        assert c.pattern in layout.PATTERNS and 0 <= c.vary <= 0.5
+        assert (c.pattern_size == 0) == (c.pattern == "plain"), c.name
 
 
 def test_room_types_are_recognisable_by_floor_and_wall():
@@ -112,7 +148,10 @@ CATEGORY_CASES = [
     ("3,cabinet", "0.0,1.8", "low,1.8", "z0"),  # non-numeric
     ("5,sofa", "1.6,2.2", "-1.6,2.2", "width_min"),  # negative size
     ("2,picture", "1.2,1.7", "1.7,1.2", "z1"),  # z0 >= z1
-    ("6,bed", "215,60,110", "215,300,110", "side_g"),  # colour not 0-255
+    ("6,bed", "200,150,160", "200,300,160", "side_g"),  # colour not 0-255
+    ("10,toilet", ",0.06,plain", ",0.9,plain", "vary"),  # too much variation
+    ("11,stool", ",plain,0.0", ",zebra,0.0", "pattern"),  # unknown pattern
+    ("12,towel", ",stripes,0.12", ",stripes,0.0", "pattern_size"),  # a pattern needs a size
     ("7,chest", "chest_of_drawers", "bed", "name"),  # duplicate name
     ("8,plant", "8,plant", "7,plant", "id"),  # duplicate id
     ("9,sink", "seen", "maybe", "split"),
@@ -123,7 +162,7 @@ CATEGORY_CASES = [
 @pytest.mark.parametrize("prefix, old, new, field", CATEGORY_CASES)
 def test_broken_categories_name_file_line_field(tmp_path, prefix, old, new, field):
     path, line = _broken(tmp_path, "categories.csv", prefix, old, new)
-    message = f"{path}, line {line}" + (f", field '{field}'" if field else ": expected 16 values")
+    message = f"{path}, line {line}" + (f", field '{field}'" if field else ": expected 20 values")
     with pytest.raises(ValueError, match=message.replace("|", r"\|")):
         layout.load_categories(path)
 

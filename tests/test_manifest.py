@@ -134,3 +134,17 @@ def test_an_absent_or_unreadable_manifest_reads_as_none(tmp_path):
     assert Manifest.read(tmp_path) is None
     (tmp_path / MANIFEST).write_text('{"stage": "x", "schema": 1, "inputs": {}}', encoding="utf-8")
     assert Manifest.read(tmp_path) == Manifest("x", 1, {}, complete=False, expected=[], outputs={})
+
+
+def test_simulated_stages_record_the_world_version_and_a_bump_is_named(tmp_path):
+    from clcot_kit.core import stage
+
+    preset = get_preset("tiny")
+    houses = stage.stage_inputs(stage.STAGES["houses"], preset, tmp_path)
+    export = stage.stage_inputs(stage.STAGES["export"], preset, tmp_path, {"variant": "hcot"})
+    assert houses["world"] == stage.WORLD_VERSION and "world" not in export  # export reads qa/
+    bumped = {**houses, "world": stage.WORLD_VERSION + 1}
+    v = stage.WORLD_VERSION
+    assert describe_changes(houses, bumped, "houses were built") == [
+        f"the simulated world changed (version {v} -> {v + 1}) since houses were built"
+    ]

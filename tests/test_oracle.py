@@ -60,15 +60,17 @@ def test_turn_towards_picks_the_shorter_way():
 
 
 def test_oracle_gets_out_of_a_corner_the_grid_passes():
-    # Found in a small-preset collection (raw demo train_house_013_0009): descending the field
-    # pressed the body into a corner that the 5 cm grid lets through but the exact body does not
-    # (hundreds of collisions, no success). The episode comes from the kit's own sampler, as
-    # collection drew it, and the test checks that it still meets that corner: if the houses or
-    # the sampler change so that it does not, this fails instead of passing without testing.
-    preset = ck.get_preset("small")
-    episode = sample_episodes(preset, ["house_013"], 10, preset.seed, prefix="train_")[9]
-    assert episode.episode_id == "train_house_013_0009"
-    env = ck.ObjectNavEnv(preset=preset)
+    # Descending the field can press the body into a corner that the 5 cm grid lets through but
+    # the exact body does not; the oracle then follows the grid's shortest path for a few steps.
+    # The episode comes from the kit's own sampler (tiny preset, house_000, the 45th train
+    # episode): its first corner is at step 12, and without the escape the oracle stays there
+    # (136 collisions, no success in 150 steps). Found by scanning 900 tiny episodes (150 per
+    # train and val scene), of which 6 escape. If the houses or the sampler change so that it no
+    # longer meets a corner, this fails instead of passing without testing: rescan (run this
+    # loop over `sample_episodes` of each scene, keep those with `escape_steps > 0`) and re-pin.
+    episode = sample_episodes(PRESET, ["house_000"], 45, PRESET.seed, prefix="train_")[44]
+    assert episode.episode_id == "train_house_000_0044"
+    env = ck.ObjectNavEnv(preset=PRESET)
     obs, info = env.reset(options={"episode": episode})
     oracle = ShortestPathOracle()
     oracle.reset(episode, env)
@@ -78,5 +80,8 @@ def test_oracle_gets_out_of_a_corner_the_grid_passes():
         escaped |= oracle.escape_steps > 0  # descend got stuck and the path took over
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
-    assert escaped, "the episode no longer meets the corner; pick another stuck start"
-    assert info["success"] and info["collisions"] < 5 and info["steps"] < 100
+    assert escaped, (
+        f"{episode.episode_id} no longer meets a corner (houses or sampler changed): rescan the"
+        " tiny preset's episodes for one where oracle.escape_steps > 0 and pin it here"
+    )
+    assert info["success"] and info["collisions"] < 5 and info["steps"] < 60

@@ -49,6 +49,12 @@ def test_round_trip_is_byte_exact(tmp_path, house):
         (lambda d: d["boxes"][2].update(kind="door"), "kind 'door'"),
         (lambda d: d.update(schema_version=9), "field 'schema_version' is 9"),
         (lambda d: d.update(meta=[]), "field 'meta' must be a JSON object"),
+        (lambda d: d.update(schema_version=1), "is 1; this kit reads version 2 (version 2 added"),
+        (lambda d: d["lighting"].update(tint=[1, 1]), "'lighting.tint' must be a list of 3"),
+        (lambda d: d["lighting"].update(intensity="dim"), "'lighting.intensity' must be a finite"),
+        (lambda d: d["lighting"].update(room_gain=[1.0]), "'lighting.room_gain' has 1 values"),
+        (lambda d: d["lighting"].update(intensity=-1), "'lighting' has a negative factor"),
+        (lambda d: d["boxes"][5].update(pattern=3), "'boxes[5].pattern' must be a string"),
     ],
 )
 def test_bad_fields_are_named_with_the_file(tmp_path, house, change, message):

@@ -10,6 +10,7 @@ import pytest
 import clcot_kit as ck
 from clcot_kit.core.config_demos import SearcherConfig
 from clcot_kit.demos.egomap import EgoMap
+from clcot_kit.demos.frontier_choice import target_probability
 from clcot_kit.demos.oracle import ShortestPathOracle
 from clcot_kit.demos.searcher import HumanLikeSearcher, Mode
 from clcot_kit.sim.env import LOOK_DOWN, LOOK_UP, TURN_LEFT, TURN_RIGHT
@@ -249,3 +250,19 @@ def test_searcher_config_refuses_values_out_of_range():
         SearcherConfig(approach_margin=float("nan"))
     with pytest.raises(ValueError, match="SearcherConfig.replan_every = 0 must be >= 1"):
         SearcherConfig(replan_every=0)
+
+
+def test_flat_prior_gives_every_room_the_same_value(episodes):
+    with pytest.raises(ValueError, match=r"SearcherConfig.prior = 'none' .*layout \| flat"):
+        SearcherConfig(prior="none")
+    env = ck.ObjectNavEnv(preset=PRESET, split="val")
+    values = {}
+    for prior in ("layout", "flat"):
+        env.reset(options={"episode": episodes[0]})
+        searcher = HumanLikeSearcher(replace(PRESET.searcher, prior=prior))
+        searcher.reset(episodes[0], env)
+        searcher.map.rooms_seen.update(r.room_id for r in env.world.scene.rooms)  # all glimpsed
+        values[prior] = [searcher.frontiers.room_value(r.room_id) for r in env.world.scene.rooms]
+    assert len(set(values["flat"])) == 1
+    assert len(set(values["layout"])) > 1  # the target is likelier in some rooms than others
+    assert values["flat"][0] == target_probability(None, episodes[0].object_category)

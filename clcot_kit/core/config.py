@@ -28,6 +28,10 @@ from clcot_kit.core.config_demos import (  # noqa: F401  (re-exported)
     DemoConfig,
     SearcherConfig,
 )
+from clcot_kit.core.config_sensors import (  # noqa: F401  (re-exported)
+    SensorNoiseConfig,
+    check_noise_config,
+)
 
 PRESETS = ("tiny", "small", "paper")
 DEFAULT_PRESET = "small"
@@ -41,10 +45,12 @@ DOOR_MARGIN = 0.15
 class HouseConfig:
     """Procedural house generator (clcot_kit.sim.house)."""
 
-    min_rooms: int = 4
-    """Fewest rooms in a house."""
-    max_rooms: int = 7
-    """Most rooms in a house (the paper preset allows 12, as large MP3D houses have)."""
+    min_rooms: int = 7
+    """Fewest rooms in a house, the hallway included. Seven or more (issue 11) make exploring
+    every room cost more than the step budget allows on some episodes, so knowing which rooms
+    usually hold the target (the layout prior) pays off."""
+    max_rooms: int = 10
+    """Most rooms in a house (the paper preset allows 14, as large MP3D houses have)."""
     min_room_size: float = 2.6
     """Shortest side of a room, metres. Below ~2.5 m a room cannot hold a bed and a way past it."""
     max_room_size: float = 6.0
@@ -100,6 +106,10 @@ class CameraConfig:
     """Depth is clipped above this, metres."""
     fog: float = 0.12
     """Brightness falls as 1 / (1 + fog * distance), so distance reads in the RGB image."""
+    grain: float = 0.12
+    """Surface grain: each 2 cm cell of every surface is darkened by up to this fraction (a
+    hash of the cell, so it sticks to the surface). 0.12 spreads a flat colour over about as
+    much as the per-instance variation does, so no colour is one value; 0 renders flat faces."""
 
 
 @dataclass(frozen=True)
@@ -179,6 +189,7 @@ class Preset:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
     annotate: AnnotateConfig = field(default_factory=AnnotateConfig)
+    noise: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
 
 
 def _tiny() -> Preset:
@@ -214,7 +225,7 @@ def _paper() -> Preset:
     return replace(
         base,
         # MP3D houses range from a few rooms to large multi-room homes.
-        house=replace(base.house, min_rooms=4, max_rooms=12),
+        house=replace(base.house, min_rooms=7, max_rooms=14),
         # The paper's sensor resolution (h x w).
         camera=replace(base.camera, height=480, width=640),
         # The paper's split: 56 training scenes (28 / 40 / 56 subsets) and 11 validation scenes.
@@ -309,6 +320,7 @@ def validate(preset: Preset) -> Preset:
                 f"preset {preset.name!r}: {path} = {value!r} is not allowed ({allowed})"
             )
     check_house_config(preset.house, preset.agent, preset.nav)
+    check_noise_config(preset.noise)
     c, s, t = preset.camera, preset.splits, preset.task
     if t.min_start_distance > t.max_start_distance:
         raise ValueError(

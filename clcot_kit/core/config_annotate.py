@@ -44,12 +44,20 @@ class DetectorConfig:
     miss_occluded: float = 0.1
     """Miss probability of a fully occluded object, scaled linearly by `occluded_fraction` (a
     generous proxy, which often reads 0.3-0.5 for partly hidden objects, hence the small weight)."""
-    confusion_rate: float = 0.3
-    """Scale on the absolute per-pair probabilities of `data/detector_confusions.csv` (which list
-    a poor view's rates); a clear view confuses look-alikes in ~1-2% of detections."""
-    confusion_difficulty_gain: float = 2.0
-    """Confusions of a maximally hard object (small, far, hidden) are 1 + gain = 3 times as
-    likely as of a clear one."""
+    category_miss_rate: float = 0.5
+    """Scale on each category's measured miss rate (the `none` rows of
+    `data/detector_confusions.csv`, the perception-gap CNN's held-out misses): 1 keeps the
+    measured rates, 0 leaves only the size, distance and occlusion misses above. 0.5: the table
+    says *which* categories are hard in these frames, but it was measured on a CNN trained for
+    a few CPU minutes (mean F1 0.46, benchmarks/RESULTS.md), far weaker than the paper's
+    Qwen-VL; at 1 the detector would almost never name a shower or a toilet."""
+    confusion_rate: float = 0.5
+    """Scale on the absolute per-pair probabilities of `data/detector_confusions.csv`, which are
+    measured (the perception-gap CNN's held-out confusions, `benchmarks/perception_gap.py`): 1
+    keeps them as measured for a clear view; 0.5 for the same reason as `category_miss_rate`."""
+    confusion_difficulty_gain: float = 1.0
+    """Confusions of a maximally hard object (small, far, hidden) are 1 + gain = 2 times as
+    likely as of a clear one (the CNN's table averages over easy and hard views)."""
     side_error_rate: float = 0.01
     """Probability that the reported side moves to a neighbouring third: rare, as a VLM's
     left / right is reliable."""
@@ -99,6 +107,7 @@ def _check_detector_config(cfg: DetectorConfig) -> None:
             if isinstance(v, float | int) and not math.isfinite(v):
                 raise ValueError(f"DetectorConfig.{f.name} must be finite, got {value}")
     non_negative = ("confusion_rate", "confusion_difficulty_gain", "distance_noise")
+    non_negative += ("category_miss_rate",)
     non_negative += ("false_positive_rate", "confidence_difficulty_slope", "confidence_noise")
     non_negative += ("confidence_error_penalty",)
     for name in non_negative:

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+PRIORS = ("layout", "flat")
+"""The searcher's beliefs about rooms (`SearcherConfig.prior`)."""
+
 
 @dataclass(frozen=True)
 class SearcherConfig:
@@ -21,13 +24,18 @@ class SearcherConfig:
     room_look_probability: float = 0.3
     """Chance, on entering a room for the first time, of walking to its middle and looking
     around (checking the room)."""
-    semantic_weight: float = 1.0
+    semantic_weight: float = 8.0
     """Metres of extra walking a person accepts per unit of P(target | room type): how strongly
-    common sense steers the search. 0 gives plain nearest-frontier exploration."""
-    guess_noise: float = 5.0
-    """Std (metres) of a fixed per-room error on frontier scores: wrong guesses about rooms."""
-    detour_rate: float = 0.5
-    """Chance that a new exploration goal is a random frontier (detours, curiosity)."""
+    common sense steers the search. 0 gives plain nearest-frontier exploration. 8 m (issue 11,
+    was 1 m): in the 7-10-room houses a person walks past a room or two to reach the one that
+    usually holds the target; with 1 m the prior was worth nothing (measured: -1 SPL point)."""
+    guess_noise: float = 2.0
+    """Std (metres) of a fixed per-room error on frontier scores: wrong guesses about rooms.
+    2 m (was 5 m, which drowned the prior's at most 1 m): guesses are wrong now and then, not
+    mostly."""
+    detour_rate: float = 0.4
+    """Chance that a new exploration goal is a random frontier (detours, curiosity). 0.4 (was
+    0.5) keeps val SPL in the human band (35-50) with the stronger prior above."""
     switch_margin: float = 1.0
     """A new frontier must score this many metres better to abandon the current one (people
     commit to a direction instead of dithering)."""
@@ -100,7 +108,17 @@ class SearcherConfig:
     choosing which unentered room to check at the end: the same wrong beliefs that steer the
     frontiers, scaled from metres to P(target | room type)."""
 
+    prior: str = "layout"
+    """Where the searcher believes targets are: "layout" reads P(target | room type) from
+    data/room_object_prior.csv (a person's common sense); "flat" gives every room type the
+    same value (the prior's average), so only distances and the guess errors steer it. The
+    flat one exists to measure what the prior is worth (clcot_kit.demos.prior_study)."""
+
     def __post_init__(self) -> None:
+        if self.prior not in PRIORS:
+            raise ValueError(
+                f"SearcherConfig.prior = {self.prior!r} is not allowed ({' | '.join(PRIORS)})"
+            )
         shares = [n for n in _SEARCHER_SHARES if not 0.0 <= getattr(self, n) <= 1.0]
         counts = [n for n in _SEARCHER_COUNTS if getattr(self, n) < 0]
         lengths = [n for n in _SEARCHER_LENGTHS if not getattr(self, n) >= 0.0]  # NaN fails
@@ -167,3 +185,56 @@ class CleaningConfig:
     (extra trajectories are dropped at random, seeded): 'balanced across object classes'."""
     scene_type_balance_ratio: float = 1.5
     """The same cap across scene types (houses binned by size: compact, medium, large)."""
+
+
+EXPLORER_PRIORS = ("layout", "none")
+"""What the frontier explorer knows about rooms (`ExplorerConfig.prior`)."""
+
+
+@dataclass(frozen=True)
+class ExplorerConfig:
+    """The frontier explorer (clcot_kit.demos.explorer): a classic frontier-based explorer with
+    perfect recognition and no human imperfections, the yardstick of what a layout prior is worth
+    to a systematic search."""
+
+    prior: str = "layout"
+    """"none": walk to the nearest frontier (Yamauchi's explorer); "layout": score frontiers by
+    path length traded against P(target | room type) (`semantic_weight`)."""
+    semantic_weight: float = 20.0
+    """Metres of extra walking worth one unit of P(target | room type): 20 m is about a house's
+    length, so a room that surely holds the target beats any nearer room that surely does not,
+    while rooms of similar promise are still taken nearest first."""
+    look_around: bool = True
+    """Open with a full turn in place, so the first frontiers come from a whole view."""
+    notice_fraction: float = 0.002
+    """A target covering at least this share of the frame is recognised (perfect recognition
+    of what is large enough to make out; the searcher's `notice_fraction`)."""
+    min_frontier_cells: int = 8
+    """Frontier clusters of fewer 5 cm cells are ignored (the searcher's value: gaps between
+    rays, not openings); once none is left, frontiers of any size count."""
+    replan_every: int = 8
+    """Steps between re-scoring the frontiers: the map grows as it walks."""
+    visited_half_size: float = 0.6
+    """Half the side (metres) of the square of frontier cells struck off where a frontier was
+    reached (the searcher's value)."""
+    approach_margin: float = 0.05
+    """Metres inside the goal reach that the approach aims for (the searcher's value)."""
+    stop_margin: float = 0.02
+    """Metres inside the success distance at which it stops walking and faces the target."""
+    max_goal_actions: int = 8
+    """Turns and tilts tried beside the target before stopping anyway."""
+    give_up_rechecks: int = 2
+    """Look-arounds tried when no frontier is left, before giving up (the searcher's value)."""
+
+    def __post_init__(self) -> None:
+        if self.prior not in EXPLORER_PRIORS:
+            raise ValueError(
+                f"ExplorerConfig.prior = {self.prior!r} is not allowed "
+                f"({' | '.join(EXPLORER_PRIORS)})"
+            )
+        if self.replan_every < 1:
+            raise ValueError(f"ExplorerConfig.replan_every = {self.replan_every!r} must be >= 1")
+        lengths = ("semantic_weight", "visited_half_size", "approach_margin", "stop_margin")
+        for name in lengths:
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"ExplorerConfig.{name} = {getattr(self, name)!r} must be >= 0")

@@ -35,35 +35,21 @@ from types import MappingProxyType
 
 import numpy as np
 
+from clcot_kit.core.layout_categories import (  # noqa: F401  (re-exported: layout.Category ...)
+    CATEGORY_COLUMNS,
+    PATTERNS,
+    PLACEMENTS,
+    RGB,
+    SPLITS,
+    Category,
+    CategoryTable,
+    parse_categories,
+)
+
 DATA_DIR = Path(__file__).resolve().parents[2] / "data"
-PLACEMENTS = ("wall", "center", "corner")
-SPLITS = ("seen", "unseen")
-RGB = tuple[int, int, int]
 
 
 # ---- typed records ------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Category:
-    id: int
-    """Habitat's ObjectNav category id (0-20)."""
-    name: str
-    split: str
-    """`seen` (training targets) or `unseen` (the object-generalisation test targets)."""
-    color: RGB
-    """Side colour."""
-    top_color: RGB
-    """Colour of the top and bottom faces."""
-    z0: float
-    z1: float
-    """Height profile in metres: the box spans z0..z1 above the floor."""
-    width: tuple[float, float]
-    """Range of the footprint side along the wall the object stands against, metres."""
-    depth: tuple[float, float]
-    """Range of the footprint side away from that wall, metres."""
-    placements: tuple[str, ...]
-    """Where it may stand: a subset of `wall`, `center`, `corner`."""
-
-
 @dataclass(frozen=True)
 class RoomType:
     name: str
@@ -111,29 +97,6 @@ class Adjacency:
 
     def door_probability(self, a: str, b: str) -> float:
         return self.pairs.get(frozenset((a, b)), 0.0)
-
-
-class CategoryTable(Mapping):
-    """The categories by name (a Mapping: iteration yields names in id order, `in` tests names)
-    and by id: `table[5]`."""
-
-    def __init__(self, categories: tuple[Category, ...]):
-        self._by_id = categories
-        self._by_name = {c.name: c for c in categories}
-
-    def __getitem__(self, key: str | int) -> Category:
-        if isinstance(key, str):
-            return self._by_name[key]
-        return self._by_id[operator.index(key)]
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._by_name)
-
-    def __len__(self) -> int:
-        return len(self._by_id)
-
-    def __contains__(self, key: object) -> bool:
-        return key in self._by_name if isinstance(key, str) else False
 
 
 # ---- CSV reading with named errors --------------------------------------------------------------
@@ -252,10 +215,6 @@ def _unique(row: _Row, field: str, key: object, seen: dict) -> None:
 
 
 # ---- loaders ------------------------------------------------------------------------------------
-_CATEGORY_COLUMNS = (
-    "id,name,split,side_r,side_g,side_b,top_r,top_g,top_b,z0,z1,"
-    "width_min,width_max,depth_min,depth_max,placements"
-).split(",")
 _ROOM_COLUMNS = (
     "name,min_size,max_size,floor_r,floor_g,floor_b,wall_r,wall_g,wall_b,p_in_house,max_count"
 ).split(",")
@@ -267,30 +226,9 @@ def _path(path: str | Path | None, name: str) -> Path:
 
 @lru_cache(maxsize=8)
 def load_categories(path: str | Path | None = None) -> CategoryTable:
-    """Read `categories.csv`; ids must run 0, 1, 2, ... in file order (Habitat's ids)."""
-    categories, names, ids = [], {}, {}
-    for row in _read_rows(_path(path, "categories.csv"), tuple(_CATEGORY_COLUMNS)):
-        cid, name = row.integer("id"), row.text("name")
-        _unique(row, "id", cid, ids)
-        _unique(row, "name", name, names)
-        if cid != len(categories):
-            raise row.error("id", f"ids must run 0, 1, 2, ... in order; expected {len(categories)}")
-        z0, z1 = row.span("z0", "z1", positive=False, strict=True)
-        categories.append(
-            Category(
-                id=cid,
-                name=name,
-                split=row.choice("split", SPLITS),
-                color=row.color("side"),
-                top_color=row.color("top"),
-                z0=z0,
-                z1=z1,
-                width=row.span("width_min", "width_max", positive=True, strict=False),
-                depth=row.span("depth_min", "depth_max", positive=True, strict=False),
-                placements=row.choices("placements", PLACEMENTS),
-            )
-        )
-    return CategoryTable(tuple(categories))
+    """Read `categories.csv` (columns: `clcot_kit.core.layout_categories`); ids must run 0, 1, 2,
+    ... in file order (Habitat's ids)."""
+    return parse_categories(_read_rows(_path(path, "categories.csv"), CATEGORY_COLUMNS))
 
 
 @lru_cache(maxsize=8)

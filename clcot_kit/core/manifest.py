@@ -152,6 +152,10 @@ def describe_changes(old: dict, new: dict, verb: str) -> list[str]:
     if old.get("schema") != new.get("schema"):
         changes.append(f"the output format changed (schema {old.get('schema')} -> "
                        f"{new.get('schema')})")  # fmt: skip
+    if old.get("world") != new.get("world"):
+        # manifests written before the world had a version recorded none: that world was 1
+        changes.append(f"the simulated world changed (version {old.get('world', 1)} -> "
+                       f"{new.get('world')})")  # fmt: skip
     for kind, label in (("data", "data/{} changed"), ("upstream", "the {} stage's output changed")):
         a, b = old.get(kind, {}), new.get(kind, {})
         changes += [label.format(k) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]

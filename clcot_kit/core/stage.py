@@ -49,6 +49,11 @@ SIM = ("house", "agent", "camera", "nav", "task", "splits")
 WORLD_DATA = ("categories.csv", "rooms.csv", "room_object_prior.csv", "room_adjacency.csv")
 """The data/ files the house generator and the world read."""
 ANNOTATE_DATA = (*WORLD_DATA, "detector_confusions.csv", "prompts/*.toml")
+WORLD_VERSION = 2
+"""Version of the simulated world, recorded by every stage that reads the houses: bump it when the
+same preset and data/ give other houses or other frames (a new look in the renderer, a new rule in
+the generator), so `reproduce` rebuilds every stage on the new world. 2: issue 11's world
+(look-alike categories, per-instance colours, lighting, patterns; houses where priors pay)."""
 
 
 @dataclass(frozen=True)
@@ -137,8 +142,10 @@ def stage_inputs(spec: StageSpec, preset, run: Path, params: dict | None = None)
     for pattern in spec.data:
         for path in sorted(DATA_DIR.glob(pattern)):
             data[path.relative_to(DATA_DIR).as_posix()] = file_sha256(path)
+    world = {"world": WORLD_VERSION} if "house" in spec.sections else {}
     return {
         "schema": spec.schema,
+        **world,
         "preset": preset_values(preset, spec.sections),
         "data": data,
         "upstream": {u: manifest_hash(spec_folder(STAGES[u], run)) for u in spec.upstream},

@@ -10,7 +10,9 @@ goal), `ShortestPathOracle`, `Demo` (a recorded trajectory with per-pose flags),
 in the env), `collect` (raw collection: planted defects, parallel, resumable; teleop recordings
 via `demo_from_trajectory` and `add_demos`), `cleaning` (the paper's cleaning), `table_one` (the
 Table I rows and their layout), `analysis` (measuring demonstrations: why training SPL is above
-validation's). The searcher's frontier scoring is `frontier_choice`.
+validation's). The searcher's frontier scoring is `frontier_choice`. `FrontierExplorer` (a
+classic frontier explorer with perfect recognition, with or without the layout prior) and
+`prior_study` (what the prior is worth, benchmarks/prior_worth.py) measure the houses' priors.
 
 Data flow: sampled episodes (`clcot_kit.sim`) -> `collect` runs both demonstrators in `ObjectNavEnv`
 and writes `demos/raw/` -> `cleaning` removes the defects, balances, and cuts the raw set into the
@@ -24,15 +26,18 @@ from clcot_kit.demos import (
     cleaning,
     collect,
     egomap,
+    explorer,
     files,
     frontier_choice,
     oracle,
+    prior_study,
     record,
     rollout,
     searcher,
     steering,
     table_one,
 )
+from clcot_kit.demos.explorer import FrontierExplorer
 from clcot_kit.demos.files import DemoSet, load_demos, save_demos
 from clcot_kit.demos.oracle import ShortestPathOracle
 from clcot_kit.demos.record import Demo
@@ -41,16 +46,19 @@ from clcot_kit.demos.searcher import HumanLikeSearcher
 __all__ = [
     "Demo",
     "DemoSet",
+    "FrontierExplorer",
     "HumanLikeSearcher",
     "ShortestPathOracle",
     "analysis",
     "cleaning",
     "collect",
     "egomap",
+    "explorer",
     "files",
     "frontier_choice",
     "load_demos",
     "oracle",
+    "prior_study",
     "record",
     "rollout",
     "save_demos",

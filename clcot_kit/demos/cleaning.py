@@ -81,16 +81,17 @@ _BALANCE_STREAM = 0xBA1A  # separates the balancing generator from other users o
 
 # ---- defects ----------------------------------------------------------------------------------
 def scene_type(scene: Scene) -> str:
-    """Bin a house by its number of rooms (hallway included): compact <= 4, medium 5-7, large >= 8.
+    """Bin a house by its number of rooms (hallway included): compact <= 7, medium 8-9, large >= 10.
 
     MP3D scenes range from small apartments to mansions with dozens of regions; a model trained only
     on one kind meets a different search problem (few rooms to try vs. long corridors) in the other,
     so the paper balances across scene types. Room count is the simplest size measure a student
-    can check on the floor plan."""
+    can check on the floor plan. The bins split `small`'s 7-10-room houses into all three types
+    (tiny's 3-4-room houses are all compact; paper's 7-14 span all three)."""
     n_rooms = len(scene.rooms)
-    if n_rooms <= 4:
+    if n_rooms <= 7:
         return "compact"
-    return "medium" if n_rooms <= 7 else "large"
+    return "medium" if n_rooms <= 9 else "large"
 
 
 def defects(demo: Demo, preset: Preset) -> list[str]:

@@ -124,6 +124,18 @@ class EgoMap:
         """(H, W) bool: seen floor that the body fits on."""
         return self.seen & self.navgrid.navigable
 
+    def approach_field(self, box, reach: float, position: tuple[float, float]) -> np.ndarray | None:
+        """Distance field to the spots within `reach` of a box (its view cells) through seen
+        walkable floor plus those spots (the object is in view, so is the floor at its foot, give
+        or take its shadow); None while no seen floor leads there from `position`."""
+        grid = self.navgrid
+        goal = grid.view_cells((box.x0, box.y0, box.x1, box.y1), reach)
+        if not goal.any():
+            return None
+        seen_grid = grid.restricted(self.seen | goal)
+        field = seen_grid.distance_field(goal)
+        return field if math.isfinite(seen_grid.distance_at(field, *position)) else None
+
     def frontiers(self, min_cells: int = 4) -> list[Frontier]:
         """Clusters of seen walkable cells next to unseen cells, largest first."""
         walk = self.walkable()

@@ -111,13 +111,11 @@ class FrontierChooser:
         return max(rooms, key=lambda r: self.room_value(r) - weight * self.room_noise.get(r, 0.0))
 
     def room_value(self, room: int) -> float:
-        """P(target | room type) when the room's type has been glimpsed, else the average."""
-        prior = layout.OBJECT_PRIOR
-        if room in self.map.rooms_seen:
-            room_type = self.env.world.scene.rooms[room].room_type
-            return prior.get(room_type, self.target).probability
-        types = list(layout.ROOM_TYPES)
-        return float(np.mean([prior.get(t, self.target).probability for t in types]))
+        """P(target | room type) when the room's type has been glimpsed, else the average (and
+        always the average with the flat prior, `SearcherConfig.prior`)."""
+        seen = room in self.map.rooms_seen and self.config.prior == "layout"
+        room_type = self.env.world.scene.rooms[room].room_type if seen else None
+        return target_probability(room_type, self.target)
 
     def _score(self, frontier: Frontier, from_here: np.ndarray, pending: set[int]) -> float:
         path = float(from_here[frontier.cells[:, 0], frontier.cells[:, 1]].min())
@@ -143,6 +141,15 @@ class FrontierChooser:
         if not still.any():
             return math.inf
         return self._room_score(float(from_here[still].min()), self.chosen.room)
+
+
+def target_probability(room_type: str | None, target: str) -> float:
+    """P(target | room type) from the layout prior (data/room_object_prior.csv); for an unknown
+    room type (None) the average over the room types of data/rooms.csv."""
+    prior = layout.OBJECT_PRIOR
+    if room_type is not None:
+        return prior.get(room_type, target).probability
+    return float(np.mean([prior.get(t, target).probability for t in layout.ROOM_TYPES]))
 
 
 def _grow(mask: np.ndarray, grid) -> np.ndarray:

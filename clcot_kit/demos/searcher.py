@@ -235,19 +235,10 @@ class HumanLikeSearcher:
         return self._finish_at(box) if action is None else action
 
     def _instance_field(self, box) -> np.ndarray | None:
-        """Distance field to the spots beside one instance through seen floor only (plus those
-        spots: the object is in view, so is the floor at its foot, give or take its shadow);
-        None while no seen floor leads there."""
-        env = self.env
-        grid = env.world.navgrid
-        goal = grid.view_cells(
-            (box.x0, box.y0, box.x1, box.y1), self.reach - self.config.approach_margin
-        )
-        if not goal.any():
-            return None
-        seen_grid = grid.restricted(self.map.seen | goal)
-        field = seen_grid.distance_field(goal)
-        return field if math.isfinite(seen_grid.distance_at(field, *env.pose[:2])) else None
+        """Distance field to the spots beside one instance through seen floor only
+        (`EgoMap.approach_field`); None while no seen floor leads there."""
+        reach = self.reach - self.config.approach_margin
+        return self.map.approach_field(box, reach, self.env.pose[:2])
 
     def _finish_at(self, box) -> int:
         env, cfg = self.env, self.config

@@ -11,11 +11,16 @@ small VLM makes, at rates set by `DetectorConfig`:
 2. **Misses.** Three normalised difficulties in [0, 1], each with its own miss weight:
    small (the area falls from `small_area` towards `min_area`, on a log scale because a VLM's
    patches halve twice as the area quarters), far (the distance grows from `near_distance` to
-   `far_distance`) and occluded (`occluded_fraction`). They combine like independent causes:
-   p_miss = 1 - (1 - w_s s)(1 - w_f f)(1 - w_o o).
+   `far_distance`) and occluded (`occluded_fraction`), and the category's own miss rate m_c
+   (the `none` rows of `data/detector_confusions.csv`: how often a CNN trained on the kit's
+   frames missed the category on held-out houses, `clcot_kit.sim.perception_report`). They
+   combine like independent causes: p_miss = 1 - (1 - w_s s)(1 - w_f f)(1 - w_o o)(1 - w_c m_c),
+   w_c = `category_miss_rate`.
 3. **Confusions.** A detection of category c is reported as c' with probability
    `confusion_rate * p(c -> c') * (1 + confusion_difficulty_gain * d)`, where p comes from
-   `data/detector_confusions.csv` (absolute per-detection probabilities) and d is the combined
+   `data/detector_confusions.csv` (absolute per-detection probabilities, measured: the
+   held-out confusions of the perception-gap CNN, so look-alikes the renderer makes hard to
+   tell apart are the ones mixed up) and d is the combined
    difficulty 1 - (1 - s)(1 - f)(1 - o): look-alikes are mixed up more when small, far or hidden.
    A confused detection keeps `box_id` and `true_category`, so graders can see the mistake.
 4. **Side errors** (reported side moved to a neighbouring third) and **distance noise**
@@ -41,14 +46,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
 from clcot_kit.core import layout
 from clcot_kit.core.config import DEFAULT_MIN_AREA, DetectorConfig
-from clcot_kit.core.layout import _read_rows, _unique
+from clcot_kit.hcot.detector_table import load_confusions, load_miss_rates
 from clcot_kit.sim.camera import Frame
 from clcot_kit.sim.scene import OBJECT, Scene
 
@@ -76,32 +79,6 @@ class Detection:
     """The box's real category; empty for a false positive."""
     true_side: str
     """Side from the true pixel centroid; empty for a false positive."""
-
-
-# ---- the confusion table ------------------------------------------------------------------------
-def load_confusions(path: str | Path | None = None) -> dict[str, tuple[tuple[str, float], ...]]:
-    """Read data/detector_confusions.csv: category -> ((confused_with, probability), ...) in file
-    order, every category present (unlisted ones map to ()). Probabilities are absolute
-    per-detection chances (before `DetectorConfig.confusion_rate`); each category's sum <= 1."""
-    return dict(_load_confusions(str(path) if path is not None else None))
-
-
-@lru_cache(maxsize=8)
-def _load_confusions(path: str | None) -> tuple[tuple[str, tuple[tuple[str, float], ...]], ...]:
-    file = Path(path) if path is not None else layout.DATA_DIR / "detector_confusions.csv"
-    pairs: dict[str, list[tuple[str, float]]] = {name: [] for name in layout.CATEGORIES}
-    seen: dict = {}
-    for row in _read_rows(file, ("category", "confused_with", "probability")):
-        category = row.choice("category", layout.CATEGORIES)
-        other = row.choice("confused_with", layout.CATEGORIES)
-        if other == category:
-            raise row.error("confused_with", f"a category cannot be confused with itself ({other})")
-        _unique(row, "confused_with", (category, other), seen)
-        pairs[category].append((other, row.probability("probability")))
-        total = sum(p for _, p in pairs[category])
-        if total > 1.0 + 1e-9:
-            raise row.error("probability", f"the probabilities of {category!r} sum to {total} > 1")
-    return tuple((c, tuple(p)) for c, p in pairs.items())
 
 
 # ---- measuring what the frame shows -------------------------------------------------------------
@@ -251,6 +228,8 @@ class SimulatedDetector:
         self._partners = {c: tuple(o for o, _ in pairs) for c, pairs in table.items()}
         self._pair_p = {c: np.array([p for _, p in pairs]) for c, pairs in table.items()}
         self._categories = tuple(layout.CATEGORIES)
+        misses = load_miss_rates(self.cfg.confusions_path)
+        self._category_miss = np.array([misses[c] for c in self._categories])  # (C,)
         rooms, _, prior = layout.prior_matrix()
         self._room_prior = {r: prior[i] for i, r in enumerate(rooms)}  # (C,) per room type
 
@@ -264,10 +243,17 @@ class SimulatedDetector:
         far = (distance - cfg.near_distance) / (cfg.far_distance - cfg.near_distance)
         return np.stack([small, np.clip(far, 0.0, 1.0), np.clip(occluded, 0.0, 1.0)])
 
-    def miss_probability(self, hardness: np.ndarray) -> np.ndarray:
-        """(K,) chance each object goes unreported, from the (3, K) difficulties."""
+    def miss_probability(
+        self, hardness: np.ndarray, category_ids: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(K,) chance each object goes unreported, from the (3, K) difficulties and, when
+        `category_ids` (K,) are given, each category's measured miss rate."""
         weights = np.array([self.cfg.miss_small, self.cfg.miss_far, self.cfg.miss_occluded])
-        return 1.0 - np.prod(1.0 - weights[:, None] * hardness, axis=0)
+        kept = np.prod(1.0 - weights[:, None] * hardness, axis=0)  # (K,)
+        if category_ids is not None:
+            own = np.clip(self.cfg.category_miss_rate * self._category_miss[category_ids], 0, 1)
+            kept = kept * (1.0 - own)
+        return 1.0 - kept
 
     def detect(self, frame: Frame, scene: Scene, rng: np.random.Generator) -> list[Detection]:
         """What the simulated VLM reports for one frame, largest first, at most max_detections."""
@@ -276,7 +262,8 @@ class SimulatedDetector:
         combined = 1.0 - np.prod(1.0 - hardness, axis=0)  # (K,) overall difficulty
         k = visible.box_ids.size
         uniforms, normals = rng.random((k, 4)), rng.standard_normal((k, 2))
-        seen = uniforms[:, 0] >= self.miss_probability(hardness)
+        category_ids = np.array([scene.boxes[b].category_id for b in visible.box_ids], np.int64)
+        seen = uniforms[:, 0] >= self.miss_probability(hardness, category_ids)
         detections = [
             self._report(scene, visible, i, combined[i], uniforms[i], normals[i])
             for i in np.flatnonzero(seen)

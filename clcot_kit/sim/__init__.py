@@ -7,7 +7,10 @@ SoftSPL).
 Public names: `ObjectNavEnv` (gymnasium, `clcot/ObjectNav-v0`), `World` / `get_world` (one scene
 ready to act in), `generate_house` / `load_scene` / `scene_ids`, `Scene`, `NavGrid` (occupancy and
 geodesic distances), `Camera`, `metrics` (success, SPL, SoftSPL, bootstrap intervals),
-`RandomAgent` / `run_episodes`, `viz` and `widgets` (maps, frames, the episode player, teleop).
+`RandomAgent` / `run_episodes`, `viz` and `widgets` (maps, frames, the episode player, teleop),
+`perception` / `perception_metrics` / `perception_report` (the perception gap: a colour lookup
+against a small CNN, instance F1 per category; `perception_cnn` loads torch and is imported
+on demand).
 
 Data flow: a preset and a scene id -> `house` (floorplan, then furnish, then verification on the
 agent's grid) -> a `Scene` -> `World` (grid, distance fields to each category's view points,
@@ -24,6 +27,9 @@ from clcot_kit.sim import (
     geodesic,
     house,
     metrics,
+    perception,
+    perception_metrics,
+    perception_report,
     physics,
     raster,
     scene,
@@ -56,6 +62,9 @@ __all__ = [
     "load_scene",
     "metrics",
     "outcome_records",
+    "perception",
+    "perception_metrics",
+    "perception_report",
     "physics",
     "raster",
     "run_episodes",

@@ -53,6 +53,15 @@ back toward the camera), objects take `Box.color` on their sides and `Box.top_co
 bottom. Pixels showing an object carry its instance id `box_id + 1`; walls, floor and ceiling
 carry 0.
 
+Looks (`clcot_kit.sim.appearance`, issue 11): a generated house is *dressed*, so those colours
+are already per-instance colours, and `Scene.lighting` multiplies every colour by the light of
+its room (tint x intensity x room gain) and turns the two side shades toward the main light
+(`FACE_SHADE` is the neutral case). Object sides carry the pattern of `Box.pattern` (seams,
+panels, stripes, ...), and every surface a grain: each `GRAIN_CELL` cell is darkened by a fixed
+hashed fraction up to `CameraConfig.grain`, so it sticks to the surface as the camera moves and
+the same pose always gives the same bytes. Hand-made scenes (neutral lighting, plain boxes) with
+`grain=0` render exactly the flat colours above, which the tests work out on paper.
+
 Speed
 -----
 `import clcot_kit.sim.camera` does not import numba (importing it is slow): the per-pixel loops
@@ -62,7 +71,8 @@ call `render_into` with a frame from `new_frame()`: it allocates nothing, which 
 glibc hands large temporaries back to the OS and page-faults them in again on every frame.
 `benchmarks/sim_throughput.py` measures a frame at each preset's size
 (benchmarks/RESULTS.md). Most of the time goes into writing pixels a column at a time (a new cache
-line per pixel); boxes cost little.
+line per pixel); boxes cost little. The pixel loops are split over `camera_kernels` (geometry)
+and `camera_shading` (colours, patterns, grain).
 """
 
 from __future__ import annotations
@@ -74,11 +84,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from clcot_kit.core.config import CameraConfig
+from clcot_kit.core.layout_categories import MIN_PATTERN_SIZE
+from clcot_kit.sim import appearance
 from clcot_kit.sim import camera_kernels as kernels
 from clcot_kit.sim.camera_kernels import (
     BOX_INST,
     BOX_IS_WALL,
     BOX_OCCLUDER,
+    BOX_PATTERN,
     CEILING_COLOR,
     CHECKER_SHADE,
     CHECKER_TILE,
@@ -87,6 +100,7 @@ from clcot_kit.sim.camera_kernels import (
     FACE_TOP,
     FACE_X,
     FACE_Y,
+    GRAIN_CELL,
     ROOM_CELL,
     ROW_V,
     SCR_ORDER,
@@ -105,6 +119,7 @@ __all__ = [  # the shading constants live beside the kernels that use them; re-e
     "FACE_TOP",
     "FACE_X",
     "FACE_Y",
+    "GRAIN_CELL",
     "ROOM_CELL",
     "WALL_NUDGE",
     "Camera",
@@ -140,14 +155,14 @@ class Camera:
         azimuth = np.arctan((np.arange(cfg.width) + 0.5 - 0.5 * cfg.width) / self.fx)  # (W,)
         self._cols = np.stack([np.cos(azimuth), np.sin(azimuth)], axis=1)  # (W, 2)
         optics = (self.fy, cfg.camera_height, scene.wall_height, cfg.fog, cfg.min_depth)
-        self._optics = np.array([*optics, cfg.max_depth])
+        self._optics = np.array([*optics, cfg.max_depth, cfg.grain])
         self._tables = _pack_scene(scene)
         n, rows = max(len(scene.boxes), 1), cfg.height
-        rows_f = np.zeros((7, rows))  # per-image-row tables, see ROW_*
+        rows_f = np.zeros((9, rows))  # per-image-row tables, see ROW_*
         rows_f[ROW_V] = (0.5 * rows - np.arange(rows) - 0.5) / self.fy
         box_si = np.zeros((6, n), np.int64)  # per-box scratch, see SCR_*
         box_si[SCR_ORDER, : len(scene.boxes)] = np.arange(len(scene.boxes))
-        hit_rgb = np.zeros((n, 4, 3))  # colours of the faces of the boxes hit in a column
+        hit_rgb = np.zeros((n, 6, 3))  # the boxes hit in a column: face colours and more, HIT_*
         self._work = (rows_f, np.zeros((2, rows), np.int64), np.zeros((3, n)), box_si, hit_rgb)
 
     def new_frame(self) -> Frame:
@@ -218,14 +233,16 @@ def _check_config(scene: Scene, cfg: CameraConfig) -> None:
         )
     if cfg.fog < 0.0:
         raise ValueError(f"CameraConfig.fog must be >= 0, got {cfg.fog}")
+    if not 0.0 <= cfg.grain <= 1.0:
+        raise ValueError(f"CameraConfig.grain must be in [0, 1], got {cfg.grain}")
 
 
-def _pack_scene(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The scene as the flat arrays the kernels read.
+def _pack_scene(scene: Scene) -> tuple[np.ndarray, ...]:
+    """The scene as the flat arrays the kernels read, lit by `scene.lighting`.
 
-    box_f (N, 12): x0, y0, x1, y1, z0, z1, side rgb, top rgb. box_i (N, 3): see BOX_*.
-    raster (ny, nx): room index per ROOM_CELL cell. room_rgb (R + 1, 6): floor rgb, wall rgb,
-    the last row being the colours of "no room".
+    box_f (N, 13): x0, y0, x1, y1, z0, z1, side rgb, top rgb, pattern size. box_i (N, 4): see
+    BOX_*. raster (ny, nx) uint8: room index per ROOM_CELL cell. room_rgb (R + 1, 6): floor rgb,
+    wall rgb, the last row being the colours of "no room". shades (4,): FACE_* brightness.
     """
     n = len(scene.boxes)
     geometry = scene.box_array().reshape(n, 6)
@@ -236,14 +253,38 @@ def _pack_scene(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
         float,
     )
     _check_colors(scene, colors, room_rgb)
-    box_f = np.ascontiguousarray(np.concatenate([geometry, colors], axis=1))
-    box_i = np.zeros((n, 3), np.int64)
+    room_light, box_light = appearance.light_factors(scene)  # (R + 1, 3), (N, 3)
+    # lit colours may pass 255 (a bright lamp on white): clip, so the kernels need no clamp
+    colors = np.minimum(colors * np.tile(box_light, 2), 255.0)
+    room_rgb = np.minimum(room_rgb * np.tile(room_light, 2), 255.0)
+    codes, sizes = _patterns(scene)
+    box_f = np.ascontiguousarray(np.concatenate([geometry, colors, sizes[:, None]], axis=1))
+    box_i = np.zeros((n, 4), np.int64)
     box_i[:, BOX_INST] = [b.box_id + 1 if b.kind == OBJECT else 0 for b in scene.boxes]
     box_i[:, BOX_IS_WALL] = [b.kind == WALL for b in scene.boxes]
+    box_i[:, BOX_PATTERN] = codes
     # a wall from floor to ceiling hides everything behind it, which ends a column's search
     full_height = (geometry[:, 4] <= 0.0) & (geometry[:, 5] >= scene.wall_height)
     box_i[:, BOX_OCCLUDER] = box_i[:, BOX_IS_WALL].astype(bool) & full_height
-    return box_f, box_i, _room_raster(scene), room_rgb
+    shades = appearance.face_shades(scene.lighting)
+    return box_f, box_i, _room_raster(scene), room_rgb, shades
+
+
+def _patterns(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) pattern codes and (N,) pattern sizes; a patterned box needs a size the kernels can
+    divide by."""
+    codes = np.zeros(len(scene.boxes), np.int64)
+    sizes = np.zeros(len(scene.boxes))
+    for b in scene.boxes:
+        where = f"scene {scene.scene_id}: box {b.box_id}: "
+        codes[b.box_id] = appearance.pattern_code(b.pattern, where)
+        if codes[b.box_id] and not b.pattern_size >= MIN_PATTERN_SIZE:
+            raise ValueError(
+                f"{where}pattern {b.pattern!r} needs pattern_size >= {MIN_PATTERN_SIZE}, "
+                f"got {b.pattern_size}"
+            )
+        sizes[b.box_id] = b.pattern_size
+    return codes, sizes
 
 
 def _check_colors(scene: Scene, box_rgb: np.ndarray, room_rgb: np.ndarray) -> None:
@@ -265,7 +306,10 @@ def _room_raster(scene: Scene) -> np.ndarray:
     gets the nearest room, and every cell gets len(scene.rooms) ("no room") if there are none."""
     nx = max(int(math.ceil(scene.width / ROOM_CELL)), 1)
     ny = max(int(math.ceil(scene.depth / ROOM_CELL)), 1)
-    raster = np.full((ny, nx), len(scene.rooms), np.int64)
+    if len(scene.rooms) > 254:
+        raise ValueError(f"scene {scene.scene_id}: the camera draws at most 254 rooms")
+    # uint8: the raster is read once per floor pixel, and a small one stays in the cache
+    raster = np.full((ny, nx), len(scene.rooms), np.uint8)
     xs = (np.arange(nx) + 0.5) * ROOM_CELL
     ys = (np.arange(ny) + 0.5) * ROOM_CELL
     best = np.full((ny, nx), np.inf)

@@ -16,43 +16,63 @@ Lazy compile
 Importing this module does not import numba (importing it is slow). `ensure_compiled()`
 wraps every kernel with `numba.njit(cache=True)` on the first render; numba then compiles each
 on its first call (once) and caches the machine code in `__pycache__` beside this file, so
-later processes only load it. Callers must reach the kernels through the module
+later processes only load it (and `_drop_stale_cache` clears it when camera_shading.py, whose
+kernels are compiled into these, changed). Callers must reach the kernels through the module
 (`camera_kernels.render_entry`), not `from ... import render_entry`: an imported name would
 keep pointing at the uncompiled Python function.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+from pathlib import Path
 
-CEILING_COLOR = (226, 224, 218)
-"""The ceiling is one light neutral everywhere."""
-
-ROOM_CELL = 0.05
-"""Cell of the room-id raster used for floor and wall colours, metres."""
-WALL_NUDGE = 0.075
-"""A wall hit point is moved this far off the face, toward the camera, to find the viewer's room."""
-CHECKER_TILE = 0.5
-CHECKER_SHADE = 0.93
-"""Floor tiles of 0.5 m alternate between full and 93 % brightness."""
-
-# Brightness of a face by orientation (index = face code below).
-FACE_SHADE = (1.0, 0.78, 0.92, 0.62)
-FACE_X, FACE_Y, FACE_TOP, FACE_BOTTOM = 0, 1, 2, 3
-# Per-pixel surface codes; a box face is coded hit_index * 4 + face (>= 0).
-CODE_VOID, CODE_FLOOR, CODE_CEILING = -1, -2, -3
-
-_BIG = 1e30
-
-
-# Layout of the packed arrays the kernels share (module constants are compile-time constants).
-BOX_INST, BOX_IS_WALL, BOX_OCCLUDER = 0, 1, 2  # columns of the (N, 3) int box table
-SCR_DIST, SCR_D_IN, SCR_D_OUT = 0, 1, 2  # rows of the (3, N) float per-box scratch
-# rows of the (6, N) int per-box scratch
-SCR_ORDER, SCR_VISIBLE, SCR_COL_FIRST, SCR_COL_LAST, SCR_HIT_BOX, SCR_HIT_FACE = range(6)
-# rows of the (7, H) float per-image-row table
-ROW_V, ROW_INV_A, ROW_INV_B, ROW_T_PLANE, ROW_LIGHT, ROW_REACH, ROW_T = range(7)
-ROW_CODE_PLANE, ROW_CODE = 0, 1  # rows of the (2, H) int per-image-row table
+from clcot_kit.sim import camera_shading as shading
+from clcot_kit.sim.camera_shading import (  # noqa: F401  (the array layout, re-exported)
+    _BIG,
+    BOX_INST,
+    BOX_IS_WALL,
+    BOX_OCCLUDER,
+    BOX_PATTERN,
+    BOX_SIZE,
+    CEILING_COLOR,
+    CHECKER_SHADE,
+    CHECKER_TILE,
+    CODE_CEILING,
+    CODE_FLOOR,
+    CODE_VOID,
+    FACE_BOTTOM,
+    FACE_SHADE,
+    FACE_TOP,
+    FACE_X,
+    FACE_Y,
+    GRAIN_CELL,
+    ROOM_CELL,
+    ROW_A,
+    ROW_B,
+    ROW_CODE,
+    ROW_CODE_PLANE,
+    ROW_INV_A,
+    ROW_INV_B,
+    ROW_LIGHT,
+    ROW_REACH,
+    ROW_T,
+    ROW_T_PLANE,
+    ROW_V,
+    SCR_COL_FIRST,
+    SCR_COL_LAST,
+    SCR_D_IN,
+    SCR_D_OUT,
+    SCR_DIST,
+    SCR_HIT_BOX,
+    SCR_HIT_FACE,
+    SCR_ORDER,
+    SCR_VISIBLE,
+    WALL_NUDGE,
+    _hit_colors,
+    _shade_column,
+)
 
 
 # ---- kernels (plain Python here, compiled by numba on first use; see ensure_compiled) --------
@@ -62,6 +82,7 @@ def _prepare_rows(rows_f, rows_i, pitch, cam_h, wall_h, fog):
     for r in range(rows_f.shape[1]):
         v = rows_f[ROW_V, r]
         a, b = c - v * s, s + v * c
+        rows_f[ROW_A, r], rows_f[ROW_B, r] = a, b
         # a row looking past vertical (a <= 0) gets a huge 1/a, so no vertical face wins there
         rows_f[ROW_INV_A, r] = 1.0 / a if a > 1e-9 else 1e18
         rows_f[ROW_INV_B, r] = 1.0 / b if abs(b) > 1e-12 else math.copysign(1e18, b)
@@ -182,37 +203,6 @@ def _drop_hidden(box_s, box_si, n_hits, wall_d, wall_k):
     return kept
 
 
-def _room_at(raster, x, y):
-    ix = min(max(int(x * (1.0 / ROOM_CELL)), 0), raster.shape[1] - 1)
-    iy = min(max(int(y * (1.0 / ROOM_CELL)), 0), raster.shape[0] - 1)
-    return raster[iy, ix]
-
-
-def _hit_colors(tables, work, n_hits, cx, cy, ux, uy):
-    """Base colour of each face (x side, y side, top, bottom) of every box hit in the column."""
-    box_f, box_i, raster, room_rgb = tables
-    d_in, hit_box, hit_face = work[2][SCR_D_IN], work[3][SCR_HIT_BOX], work[3][SCR_HIT_FACE]
-    hit_rgb = work[4]  # (N, 4 faces, 3)
-    for k in range(n_hits):
-        i = hit_box[k]
-        if box_i[i, BOX_IS_WALL]:
-            # the wall colour of the room on the viewer's side: step off the face toward us
-            px, py = cx + d_in[k] * ux, cy + d_in[k] * uy
-            if hit_face[k] == FACE_X:
-                px -= math.copysign(WALL_NUDGE, ux)
-            elif hit_face[k] == FACE_Y:
-                py -= math.copysign(WALL_NUDGE, uy)
-            room = _room_at(raster, px, py)
-            for f in range(4):
-                for ch in range(3):
-                    hit_rgb[k, f, ch] = room_rgb[room, 3 + ch] * FACE_SHADE[f]
-        else:
-            for f in range(4):
-                first = 9 if f >= FACE_TOP else 6  # side colour, or top colour (tops, bottoms)
-                for ch in range(3):
-                    hit_rgb[k, f, ch] = box_f[i, first + ch] * FACE_SHADE[f]
-
-
 def _slope_row(s, tan_pitch, fy, rows):
     """Fractional image row that sees the direction of slope s = (z - h) / forward."""
     den = 1.0 + s * tan_pitch
@@ -259,48 +249,13 @@ def _draw_hits(tables, work, n_hits, cos_az, cam_h, lens):
             _draw_face(work, inv_b, near_bottom, zl / f_out, zl, 4 * k + FACE_BOTTOM, lens)
 
 
-def _floor_color(raster, room_rgb, px, py):
-    room = _room_at(raster, px, py)
-    tile = math.floor(px * (1.0 / CHECKER_TILE)) + math.floor(py * (1.0 / CHECKER_TILE))
-    shade = CHECKER_SHADE if tile & 1 else 1.0
-    return room_rgb[room, 0] * shade, room_rgb[room, 1] * shade, room_rgb[room, 2] * shade
-
-
-def _shade_column(tables, work, c, ray, optics, out):
-    """Colour, depth and instance id of every pixel of column c, from the column's z-buffer."""
-    box_i, raster, room_rgb = tables[1], tables[2], tables[3]
-    rows_f, code_col, hit_box, hit_rgb = work[0], work[1][ROW_CODE], work[3][SCR_HIT_BOX], work[4]
-    out_rgb, out_depth, out_inst = out
-    cx, cy, ux, uy, inv_cos = ray
-    fog, min_d, max_d = optics[3], optics[4], optics[5]
-    for r in range(code_col.shape[0]):
-        code, t = code_col[r], rows_f[ROW_T, r]
-        inst, light = 0, rows_f[ROW_LIGHT, r]
-        if code >= 0:
-            k, face = code >> 2, code & 3
-            red, green, blue = hit_rgb[k, face, 0], hit_rgb[k, face, 1], hit_rgb[k, face, 2]
-            inst, light = box_i[hit_box[k], BOX_INST], 1.0 / (1.0 + fog * t)
-        elif code == CODE_FLOOR:
-            reach = rows_f[ROW_REACH, r] * inv_cos  # horizontal distance along the column ray
-            red, green, blue = _floor_color(raster, room_rgb, cx + reach * ux, cy + reach * uy)
-        elif code == CODE_CEILING:
-            red, green, blue = CEILING_COLOR[0], CEILING_COLOR[1], CEILING_COLOR[2]
-        else:
-            red, green, blue, t = 0.0, 0.0, 0.0, max_d
-        # colours are <= 255 and every shade and light factor <= 1, so no clamp is needed
-        out_rgb[r, c, 0] = int(red * light + 0.5)
-        out_rgb[r, c, 1] = int(green * light + 0.5)
-        out_rgb[r, c, 2] = int(blue * light + 0.5)
-        out_depth[r, c] = min(max(t, min_d), max_d)
-        out_inst[r, c] = inst
-
-
 def _render_frame(tables, work, cols, optics, pose, out):
     """Render one frame into `out` (the method is in the module docstring).
 
-    tables: (box_f, box_i, raster, room_rgb) from _pack_scene; work: (rows_f, rows_i, box_s,
-    box_si, hit_rgb) scratch; cols: (W, 2) cos, sin of each column's azimuth; optics: (fy,
-    camera height, wall height, fog, min depth, max depth); pose: (x, y, heading, pitch).
+    tables: (box_f, box_i, raster, room_rgb, shades) from camera._pack_scene; work: (rows_f,
+    rows_i, box_s, box_si, hit_rgb) scratch; cols: (W, 2) cos, sin of each column's azimuth;
+    optics: (fy, camera height, wall height, fog, min depth, max depth, grain); pose: (x, y,
+    heading, pitch); out: the frame's rgb, depth and instance arrays.
     """
     fy, cam_h, wall_h, fog = optics[0], optics[1], optics[2], optics[3]
     cx, cy, heading, pitch = pose
@@ -326,6 +281,7 @@ def render_entry(
     box_i,
     raster,
     room_rgb,
+    shades,
     rows_f,
     rows_i,
     box_s,
@@ -344,9 +300,11 @@ def render_entry(
     """The compiled entry point. Arrays and numbers come one by one because numba checks the
     types of tuple arguments in Python, slowly, on every call; inside compiled code tuples are
     free."""
-    tables, work = (box_f, box_i, raster, room_rgb), (rows_f, rows_i, box_s, box_si, hit_rgb)
-    optics_t = (optics[0], optics[1], optics[2], optics[3], optics[4], optics[5])
-    _render_frame(tables, work, cols, optics_t, (x, y, heading, pitch), (rgb, depth, instance))
+    tables = (box_f, box_i, raster, room_rgb, shades)
+    work = (rows_f, rows_i, box_s, box_si, hit_rgb)
+    optics_t = (optics[0], optics[1], optics[2], optics[3], optics[4], optics[5], optics[6])
+    pose = (x, y, heading, pitch)
+    _render_frame(tables, work, cols, optics_t, pose, (rgb, depth, instance))
 
 
 _KERNELS = (
@@ -357,13 +315,9 @@ _KERNELS = (
     "_inverse",
     "_column_hits",
     "_drop_hidden",
-    "_room_at",
-    "_hit_colors",
     "_slope_row",
     "_draw_face",
     "_draw_hits",
-    "_floor_color",
-    "_shade_column",
     "_render_frame",
     "render_entry",
 )
@@ -382,6 +336,35 @@ def ensure_compiled() -> None:
         return
     import numba  # here, not at the top: importing numba is slow, and only rendering needs it
 
+    _drop_stale_cache()
+    jit = numba.njit(cache=True, error_model="numpy")
+    for name in shading.KERNELS:  # callees first; the names imported here follow them
+        setattr(shading, name, jit(getattr(shading, name)))
+        if name in globals():
+            globals()[name] = getattr(shading, name)
     for name in _KERNELS:
-        globals()[name] = numba.njit(cache=True, error_model="numpy")(globals()[name])
+        globals()[name] = jit(globals()[name])
     _compiled = True
+
+
+def _drop_stale_cache() -> None:
+    """Delete this module's numba cache when camera_shading.py changed since it was written.
+
+    numba checks only the file a cached function is defined in, but the cached code of the
+    kernels here has the shading kernels compiled into it: after an edit of camera_shading.py
+    alone they would silently keep the old shading. A stamp of that file, kept beside the
+    cache, detects the edit. (A cache elsewhere, NUMBA_CACHE_DIR, is not checked.)"""
+    here = Path(__file__).resolve().parent
+    source = (here / "camera_shading.py").read_bytes()
+    stamp = hashlib.sha256(source).hexdigest()
+    cache = here / "__pycache__"
+    mark = cache / "camera_kernels.shading-stamp"
+    try:
+        if mark.is_file() and mark.read_text() == stamp:
+            return
+        for stale in cache.glob("camera_kernels.*.nb[ic]"):
+            stale.unlink(missing_ok=True)
+        cache.mkdir(exist_ok=True)
+        mark.write_text(stamp)
+    except OSError:  # a read-only install: numba then caches elsewhere or not at all
+        pass

@@ -24,6 +24,7 @@ from clcot_kit.core.records import EpisodeRecord, Trajectory
 from clcot_kit.sim import metrics
 from clcot_kit.sim.camera import Frame, visible_fraction
 from clcot_kit.sim.house import scene_ids
+from clcot_kit.sim.sensor_noise import SensorNoise
 from clcot_kit.sim.world import World, get_world
 
 CATEGORY_SETS = ("all", "seen", "unseen")
@@ -61,7 +62,9 @@ class ObjectNavEnv(gym.Env):
     `gps` (2,) float32 metres relative to the start pose (forward, right: Habitat's
     EpisodicGPSSensor), `compass` (1,) float32 heading relative to the start in radians
     (counter-clockwise positive, as Habitat's), `objectgoal` (1,) int64
-    category id (data/categories.csv).
+    category id (data/categories.csv). Sensor noise (`preset.noise`, off by default:
+    clcot_kit.core.config_sensors) adds grain to `rgb`, relative noise to `depth`, and odometry
+    drift to `gps` and `compass`; the world, `info` and the success check stay exact.
 
     ## Rewards
     As Habitat's ObjectNav: the decrease in geodesic distance to the goal each step, plus
@@ -115,6 +118,12 @@ class ObjectNavEnv(gym.Env):
         )
         self.world: World | None = None
         self.episode: EpisodeRecord | None = None
+        noise = self.preset.noise
+        self.noise = (
+            SensorNoise(noise, self.preset.seed, cam.min_depth, cam.max_depth)
+            if noise.enabled
+            else None  # exact sensors cost nothing
+        )
 
     def _split_scenes(self, split: str) -> list[str]:
         ids = scene_ids(self.preset.splits)
@@ -150,8 +159,10 @@ class ObjectNavEnv(gym.Env):
                 "the episode is over (stop was called or steps ran out); call reset()"
             )
         action = check_action(action)  # a float such as 0.7 is refused, not truncated to stop
-        before = self.distance_to_goal
+        before, pose_before = self.distance_to_goal, self.pose
         collided = self._apply(action)
+        if self.noise is not None:
+            self.noise.step(pose_before, self.pose)
         self.steps += 1
         self.collisions += int(collided)
         # render into the env's own buffer: a steady loop allocates nothing (obs are copies)
@@ -274,6 +285,8 @@ class ObjectNavEnv(gym.Env):
         self._shortest_path = None  # computed on first use: it costs more than a reset
         self.trajectory = Trajectory(episode=episode, poses=[self.pose])
         self.trajectory.distances.append(self.distance_to_goal)
+        if self.noise is not None:
+            self.noise.reset(episode.episode_id, self.pose)
 
     @property
     def shortest_path(self) -> np.ndarray:
@@ -327,20 +340,22 @@ class ObjectNavEnv(gym.Env):
 
     # ---- observation and info ---------------------------------------------------------------
     def _observation(self) -> dict:
-        x, y, heading, _ = self.pose
+        # with odometry noise, gps and compass report the believed pose, not the true one
+        x, y, heading = self.pose[:3] if self.noise is None else self.noise.believed
         x0, y0 = self.episode.start_position
         h0 = self.episode.start_heading
         dx, dy = x - x0, y - y0
         # Habitat's EpisodicGPSSensor is in the start frame, [-z, x] in its axes: (forward, right).
         forward = dx * math.cos(h0) + dy * math.sin(h0)
         right = dx * math.sin(h0) - dy * math.cos(h0)
-        return {
+        obs = {
             "rgb": self.frame.rgb.copy(),
             "depth": self.frame.depth[..., None].copy(),
             "gps": np.array([forward, right], np.float32),
             "compass": np.array([_wrap(heading - h0)], np.float32),
             "objectgoal": np.array([layout.category_id(self.target)], np.int64),
         }
+        return obs if self.noise is None else self.noise.apply(obs)
 
     def _info(self, collided: bool = False) -> dict:
         d0, dT, L = self.start_distance, self.distance_to_goal, self.path_length

@@ -101,6 +101,7 @@ class NavGrid:
         self.obstacles = np.zeros((0, 4)) if obstacles is None else np.asarray(obstacles, float)
         self._graph: tuple[csr_matrix, np.ndarray] | None = None
         self._fields: dict[bytes, np.ndarray] = {}
+        self._last_snap: tuple | None = None  # (field, x, y, result): turns reuse it, see _snap
 
     # ---- construction ---------------------------------------------------------------------------
     @classmethod
@@ -282,10 +283,18 @@ class NavGrid:
         """The field at a continuous position: the least `field[cell] + |p - centre(cell)|` over
         navigable cells within SNAP_CELLS cells. This also covers a pose the physics allows whose
         own cell the conservative grid marks blocked (centre exactly `radius` from a wall)."""
-        value, _ = self._snap(field, x, y)
-        return value
+        return self._snap(field, x, y)[0]
 
     def _snap(self, field: np.ndarray, x: float, y: float) -> tuple[float, tuple[int, int] | None]:
+        last = self._last_snap  # an agent that turns or looks asks again for the same point
+        if last is not None and last[0] is field and last[1] == x and last[2] == y:
+            return last[3]
+        result = self._snap_fresh(field, x, y)
+        if isinstance(field, np.ndarray) and not field.flags.writeable:  # it cannot change
+            self._last_snap = (field, x, y, result)
+        return result
+
+    def _snap_fresh(self, field, x, y) -> tuple[float, tuple[int, int] | None]:
         if np.shape(field) != self.shape:
             raise ValueError(f"field shape {np.shape(field)} does not match the grid {self.shape}")
         if not (math.isfinite(x) and math.isfinite(y)):

@@ -63,6 +63,7 @@ from clcot_kit.core.config import (
     SplitConfig,
     check_house_config,
 )
+from clcot_kit.sim import appearance
 from clcot_kit.sim.floorplan import SNAP, SPLIT_PENALTY, floor_plan
 from clcot_kit.sim.furnish import WALL_GAP, Embodiment, approachable, furnish
 from clcot_kit.sim.geodesic import NavGrid
@@ -159,6 +160,7 @@ def generate_house(
     depth = max(b.y1 for b in walls)
     scene = Scene(scene_id, int(seed), width, depth, cfg.wall_height, rooms, doors, boxes)
     scene, removed = _verify(scene, body)
+    scene = appearance.dress(scene)  # instance colours, patterns, lighting: a generator of its own
     scene.meta = {
         "generator": "clcot_kit.sim.house",
         "house_config": asdict(cfg),

@@ -24,7 +24,8 @@ import numpy as np
 
 from clcot_kit.core.io import read_text
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""2: objects carry a surface pattern and scenes a lighting (clcot_kit.sim.appearance)."""
 
 # Box.kind values. Walls are full-height; objects carry an ObjectNav category.
 WALL = "wall"
@@ -94,6 +95,10 @@ class Box:
     """Room the object stands in, -1 for walls."""
     placement: str = ""
     """How the object was placed: `wall`, `center` or `corner` (empty for walls)."""
+    pattern: str = "plain"
+    """Surface pattern of the sides, a name from `clcot_kit.core.layout.PATTERNS`."""
+    pattern_size: float = 0.0
+    """Period of the pattern, metres (0 for `plain`)."""
 
     @property
     def center(self) -> tuple[float, float]:
@@ -110,6 +115,22 @@ class Box:
         dx = max(self.x0 - x, 0.0, x - self.x1)
         dy = max(self.y0 - y, 0.0, y - self.y1)
         return float(np.hypot(dx, dy))
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """How a house is lit; the camera multiplies every colour by it. The default is neutral
+    (hand-made scenes); `clcot_kit.sim.appearance.dress` draws one per house."""
+
+    tint: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Colour of the light: a factor per RGB channel (warm light: red above blue)."""
+    intensity: float = 1.0
+    """Overall brightness factor."""
+    key_azimuth: float = 0.0
+    """Direction the main light comes from, radians: faces turned toward it are brighter. At 0
+    x-facing sides get the full side shade and y-facing sides the dimmer one (camera.FACE_SHADE)."""
+    room_gain: tuple[float, ...] = ()
+    """Brightness factor per room (`rooms[i]`), empty for all 1: some rooms are dimmer."""
 
 
 @dataclass
@@ -129,6 +150,8 @@ class Scene:
     """Walls first, then objects; `boxes[i].box_id == i`."""
     meta: dict = field(default_factory=dict)
     """Free-form generator information (config used, counts)."""
+    lighting: Lighting = field(default_factory=Lighting)
+    """The house's light (neutral unless dressed by clcot_kit.sim.appearance)."""
 
     # ---- views --------------------------------------------------------------------------
     @property
@@ -172,12 +195,19 @@ class Scene:
             raise ValueError(
                 f"{where}: field 'schema_version' is {version!r}; this kit reads version "
                 f"{SCHEMA_VERSION}"
+                + (
+                    " (version 2 added patterns and lighting: rebuild the houses)"
+                    if version == 1
+                    else ""
+                )
             )
         values = _fields_of(cls, d, where, "", optional=("schema_version",))
         if not isinstance(values.get("meta", {}), dict):
             raise ValueError(f"{where}: field 'meta' must be a JSON object")
         for name, kind in (("rooms", Room), ("doors", Door), ("boxes", Box)):
             values[name] = _records(kind, values[name], where, name)
+        if "lighting" in values:
+            values["lighting"] = _lighting(values["lighting"], len(values["rooms"]), where)
         for i, room in enumerate(values["rooms"]):
             if room.room_id != i:
                 raise ValueError(f"{where}: field 'rooms[{i}].room_id' must be {i}")
@@ -236,6 +266,31 @@ def _records(kind: type, items: object, where: str, name: str) -> list:
     return [kind(**_fields_of(kind, x, where, f"{name}[{i}].")) for i, x in enumerate(items)]
 
 
+def _lighting(d: object, n_rooms: int, where: str) -> Lighting:
+    lighting = Lighting(**_fields_of(Lighting, d, where, "lighting."))
+    gains = lighting.room_gain
+    if gains and len(gains) != n_rooms:
+        raise ValueError(
+            f"{where}: field 'lighting.room_gain' has {len(gains)} values; expected one per room "
+            f"({n_rooms}) or none"
+        )
+    factors = (*lighting.tint, lighting.intensity, *gains)
+    if any(f < 0.0 for f in factors):
+        raise ValueError(f"{where}: field 'lighting' has a negative factor: {factors}")
+    return lighting
+
+
+def _floats(value: object, n: int | None) -> tuple[float, ...] | None:
+    """`value` as a tuple of finite numbers (exactly n of them unless n is None), else None."""
+    if not isinstance(value, list | tuple) or (n is not None and len(value) != n):
+        return None
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+        return None
+    if not all(math.isfinite(v) for v in value):
+        return None
+    return tuple(float(v) for v in value)
+
+
 def _checked(value: object, annotation: str, where: str, name: str) -> object:
     number = isinstance(value, int | float) and not isinstance(value, bool)
     if annotation == "str" and not isinstance(value, str):
@@ -251,6 +306,11 @@ def _checked(value: object, annotation: str, where: str, name: str) -> object:
         ):
             return tuple(value)
         expected = "an RGB triple [r, g, b] of integers 0-255"
+    elif annotation in ("tuple[float, float, float]", "tuple[float, ...]"):
+        floats = _floats(value, 3 if annotation.count("float") == 3 else None)
+        if floats is not None:
+            return floats
+        expected = "a list of 3 finite numbers" if "..." not in annotation else "a list of numbers"
     else:
         return value
     raise ValueError(f"{where}: field '{name}' must be {expected}, got {value!r:.60}")
