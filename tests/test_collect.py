@@ -57,7 +57,11 @@ def test_planted_starts_are_really_bad_and_the_searcher_gives_up():
         if task.planted == ("unreachable_start",):
             assert math.isinf(world.distance_to_goal(task.episode.object_category, x, y))
             assert task.episode.geodesic_distance == -1.0
-    task = next(t for t in human if t.planted == ("unreachable_start",))
+    def far_from_targets(task) -> bool:  # a start planted beside a target could stop and succeed
+        world = ck.get_world(task.episode.scene_id, preset)
+        return world.edge_distance(task.episode.object_category, *task.episode.start_position) > 1
+
+    task = next(t for t in human if t.planted == ("unreachable_start",) and far_from_targets(t))
     demo = run_demo(preset, task, frames_path=None)
     assert not demo.success and demo.n_steps < 100 and math.isinf(demo.distances[0])
     again = ck.Demo.from_dict(demo.to_dict())  # inf survives JSON as null

@@ -271,3 +271,16 @@ def test_distance_field_on_a_20m_house():
     _point_field(grid, 1.0, 1.0)  # builds the graph once
     field = _point_field(grid, 18.0, 1.0)
     assert math.isfinite(grid.distance_at(field, 1.0, 1.0))
+
+
+def test_distance_at_reuses_an_answer_only_for_a_read_only_field(empty):
+    _, grid = empty
+    field = _point_field(grid, 1.0, 1.0)
+    assert not field.flags.writeable  # distance fields are frozen, so an answer cannot go stale
+    a, b = (5.0, 4.0), (6.0, 2.0)
+    fresh = [grid._snap_fresh(field, *p)[0] for p in (a, b)]
+    assert [grid.distance_at(field, *p) for p in (a, b, a)] == [fresh[0], fresh[1], fresh[0]]
+    editable = field.copy()  # a writeable field is asked afresh every time
+    before = grid.distance_at(editable, *a)
+    editable += 1.0
+    assert grid.distance_at(editable, *a) == pytest.approx(before + 1.0)
