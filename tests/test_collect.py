@@ -57,6 +57,7 @@ def test_planted_starts_are_really_bad_and_the_searcher_gives_up():
         if task.planted == ("unreachable_start",):
             assert math.isinf(world.distance_to_goal(task.episode.object_category, x, y))
             assert task.episode.geodesic_distance == -1.0
+
     def far_from_targets(task) -> bool:  # a start planted beside a target could stop and succeed
         world = ck.get_world(task.episode.scene_id, preset)
         return world.edge_distance(task.episode.object_category, *task.episode.start_position) > 1
