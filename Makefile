@@ -39,6 +39,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/sim_throughput.py
 	$(PY) benchmarks/demo_throughput.py
 	$(PY) benchmarks/annotate_throughput.py
+	$(PY) benchmarks/perception_gap.py
+	$(PY) benchmarks/prior_worth.py
 
 lab: $(STAMP)
 	$(VENV)/bin/jupyter lab notebooks/
