@@ -266,3 +266,24 @@ def test_flat_prior_gives_every_room_the_same_value(episodes):
     assert len(set(values["flat"])) == 1
     assert len(set(values["layout"])) > 1  # the target is likelier in some rooms than others
     assert values["flat"][0] == target_probability(None, episodes[0].object_category)
+
+
+def test_a_pending_target_in_view_is_not_noticed_again(episodes):
+    """A target seen with no seen way to it waits in `pending` (retried every replan_every
+    steps); noticing it anew each frame made the searcher alternate between an abandoned approach
+    and its room check, turning left and right in place until the step limit (issue 11)."""
+    env = ck.ObjectNavEnv(preset=PRESET)
+    env.reset(options={"episode": episodes[0]})
+    ids = [int(i) for i in np.unique(env.frame.instance) if i > 0]
+    assert ids, "the start frame shows an object"
+    cfg = SearcherConfig(notice_probability=1.0, notice_distance=100.0, notice_fraction=0.0)
+    searcher = HumanLikeSearcher(cfg, seed=0)
+    searcher.reset(episodes[0], env)
+    searcher.target = env.world.scene.boxes[ids[0] - 1].category  # something in view
+    searcher._notice()
+    assert searcher.mode is Mode.APPROACH  # a sure noticer walks to what it sees
+    searcher.reset(episodes[0], env)
+    searcher.target = env.world.scene.boxes[ids[0] - 1].category
+    searcher.pending = {i for i in ids if env.world.scene.boxes[i - 1].category == searcher.target}
+    searcher._notice()
+    assert searcher.mode is Mode.EXPLORE and searcher.target_instance is None

@@ -49,8 +49,8 @@ class DetectorConfig:
     `data/detector_confusions.csv`, the perception-gap CNN's held-out misses): 1 keeps the
     measured rates, 0 leaves only the size, distance and occlusion misses above. 0.5: the table
     says *which* categories are hard in these frames, but it was measured on a CNN trained for
-    a few CPU minutes (mean F1 0.46, benchmarks/RESULTS.md), far weaker than the paper's
-    Qwen-VL; at 1 the detector would almost never name a shower or a toilet."""
+    a quarter of an hour on one CPU thread (mean F1 0.62, benchmarks/RESULTS.md), far weaker
+    than the paper's Qwen-VL; at 1 the detector would miss 4 in 10 toilets and showers."""
     confusion_rate: float = 0.5
     """Scale on the absolute per-pair probabilities of `data/detector_confusions.csv`, which are
     measured (the perception-gap CNN's held-out confusions, `benchmarks/perception_gap.py`): 1

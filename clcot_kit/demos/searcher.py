@@ -182,7 +182,9 @@ class HumanLikeSearcher:
             wanted |= set(LOOK_ALIKES.get(self.target, ()))
         boxes = self.env.world.scene.boxes
         for iid, n in zip(ids.tolist(), counts.tolist(), strict=True):
-            if iid == 0 or boxes[iid - 1].category not in wanted:
+            # a pending target has no seen way to it yet: _retry_pending looks again, so
+            # noticing it anew would only abandon the walk towards it, step after step
+            if iid == 0 or iid in self.pending or boxes[iid - 1].category not in wanted:
                 continue
             if n / frame.instance.size < cfg.notice_fraction:
                 continue
@@ -227,7 +229,10 @@ class HumanLikeSearcher:
             if self.approach_field is None:  # no seen way to it yet: explore towards it
                 self.pending.add(self.target_instance)
                 self.target_instance = None
-                self.mode = Mode.EXPLORE if self.room_check is None else Mode.CHECK_ROOM
+                if self.room_check is not None:  # resume the room check it interrupted
+                    self.mode = Mode.CHECK_ROOM
+                    return self._check_room()
+                self.mode = Mode.EXPLORE
                 return self._explore(replan=True)
         if box.distance_to(*env.pose[:2]) < self.reach - self.config.stop_margin:
             return self._finish_at(box)

@@ -59,9 +59,10 @@ class CnnConfig:
     downsample: int = 2
     """The net sees frames shrunk by this factor (area average) and its logits are upsampled
     back: a 64-pixel frame costs a quarter of a 128-pixel one, objects stay a few pixels wide."""
-    steps: int = 800
-    """Optimiser steps; a fixed count (not a time budget) keeps training deterministic. 800 take
-    6-17 minutes on one shared CPU thread (0.5-1.3 s a step, by machine load)."""
+    steps: int = 3200
+    """Optimiser steps; a fixed count (not a time budget) keeps training deterministic. 3,200
+    take ~16 minutes on one CPU thread (3.3 steps/s with another job on the other core). Longer
+    pays: mean held-out F1 0.46 after 800 steps, 0.62 after 3,200 (small, seed 0)."""
     batch: int = 8
     """Crops (or whole shrunk frames) per step: on 800 frames, 400 steps of 8 beat 200 of 16
     (mean F1 0.31 against 0.28 at lr 1e-2), at the same cost."""
