@@ -87,7 +87,7 @@ from clcot_kit.core.config import CameraConfig
 from clcot_kit.core.layout_categories import MIN_PATTERN_SIZE
 from clcot_kit.sim import appearance
 from clcot_kit.sim import camera_kernels as kernels
-from clcot_kit.sim.camera_kernels import (
+from clcot_kit.sim.camera_shading import (
     BOX_INST,
     BOX_IS_WALL,
     BOX_OCCLUDER,

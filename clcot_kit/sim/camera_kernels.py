@@ -29,26 +29,16 @@ import math
 from pathlib import Path
 
 from clcot_kit.sim import camera_shading as shading
-from clcot_kit.sim.camera_shading import (  # noqa: F401  (the array layout, re-exported)
+from clcot_kit.sim.camera_shading import (  # the array layout and the shading kernels
     _BIG,
-    BOX_INST,
-    BOX_IS_WALL,
     BOX_OCCLUDER,
-    BOX_PATTERN,
-    BOX_SIZE,
-    CEILING_COLOR,
-    CHECKER_SHADE,
-    CHECKER_TILE,
     CODE_CEILING,
     CODE_FLOOR,
     CODE_VOID,
     FACE_BOTTOM,
-    FACE_SHADE,
     FACE_TOP,
     FACE_X,
     FACE_Y,
-    GRAIN_CELL,
-    ROOM_CELL,
     ROW_A,
     ROW_B,
     ROW_CODE,
@@ -69,7 +59,6 @@ from clcot_kit.sim.camera_shading import (  # noqa: F401  (the array layout, re-
     SCR_HIT_FACE,
     SCR_ORDER,
     SCR_VISIBLE,
-    WALL_NUDGE,
     _hit_colors,
     _shade_column,
 )
