@@ -41,6 +41,10 @@ bench: $(STAMP)
 	$(PY) benchmarks/annotate_throughput.py
 	$(PY) benchmarks/perception_gap.py
 	$(PY) benchmarks/prior_worth.py
+	$(PY) benchmarks/training_speed.py
+	$(PY) benchmarks/learnability.py
+	$(PY) benchmarks/handwritten.py
+	$(PY) benchmarks/policy_closed_loop.py
 
 lab: $(STAMP)
 	$(VENV)/bin/jupyter lab notebooks/

@@ -10,6 +10,8 @@ One subpackage per pipeline stage, data flowing one way (each imports only those
     sim     the floorplan simulator and the ObjectNav env          (notebooks 00, 01)
     demos   demonstrators, raw collection, cleaning, Table I        (notebook 02)
     hcot    H-CoT annotation, answerers, closed-loop confidence     (notebooks 03, 04)
+    training  the compact VLM, stage 0 and LoRA stage 1, the policy (notebook 05; loads torch:
+            `from clcot_kit.training import stages`)
 
 `pipeline` runs the stages in order (`python -m clcot_kit reproduce`). The short names below are
 the ones notebooks use most; everything else is reached through its subpackage

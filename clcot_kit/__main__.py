@@ -9,6 +9,11 @@ Stages of this release:
   annotate     H-CoT annotation of the cleaned demonstrations into QA datasets (--variant)
   export       one annotated dataset in InternVL's chat JSONL (--variant, --dataset), in
                exports/<variant>-<dataset>/
+  pretrain     stage 0: the compact VLM's tokenizer and base weights (captions, commonsense QA),
+               in models/base/
+  finetune     stage 1: a LoRA adapter on one QA dataset (--variant, --dataset, --weighting,
+               --history), in
+               models/<variant>-<dataset>-<weighting>-h<k>/
   reproduce    all of the above, in order (what `make reproduce` runs)
 
 Each stage writes one folder with a manifest (what it read, what it wrote, checksums), holds the
@@ -27,6 +32,7 @@ from pathlib import Path
 
 from clcot_kit import pipeline
 from clcot_kit.core.config import PRESETS, Preset, get_preset
+from clcot_kit.core.config_training import WEIGHTINGS
 from clcot_kit.core.datasets import TRAINING_KEYS
 from clcot_kit.core.runs import run_dir
 from clcot_kit.hcot.prompts import variant_names
@@ -39,6 +45,8 @@ STAGES = {
     "clean": pipeline.clean_demos,
     "annotate": pipeline.annotate,
     "export": pipeline.export,
+    "pretrain": pipeline.pretrain,
+    "finetune": pipeline.finetune,
     "reproduce": pipeline.reproduce,
 }
 
@@ -67,7 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--variant",
         default=None,
         choices=(*variant_names(), "all"),
-        help="annotate, export: the conversation template, one per data/prompts/*.toml with turns "
+        help="annotate, export, finetune: the conversation template, one per data/prompts/*.toml "
+        "with turns "
         "(Table V's rows); all writes every variant from one pass (default: the preset's "
         "annotate.variant, hcot)",
     )
@@ -76,6 +85,20 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help=f"export: the dataset, one of {', '.join(TRAINING_KEYS)} (default the preset's "
         "annotate.export_dataset)",
+    )
+    parser.add_argument(
+        "--weighting",
+        default=None,
+        choices=WEIGHTINGS,
+        help="finetune: each sample's loss weight, 1 or the paper's w(c) (default the preset's "
+        "finetune.weighting, confidence)",
+    )
+    parser.add_argument(
+        "--history",
+        type=int,
+        default=None,
+        help="finetune: the previous k actions written into the prompt (default the preset's "
+        "finetune.history_actions, 4; 0 is the paper's prompt)",
     )
     parser.add_argument("--out", default="runs", help="root folder of the outputs (default runs/)")
     parser.add_argument(
@@ -120,6 +143,10 @@ def run_stage(args: argparse.Namespace, preset: Preset, out: Path) -> dict:
     if args.stage == "export":
         dataset = args.dataset or preset.annotate.export_dataset
         return {v: str(pipeline.export(preset, out, v, dataset, args.force)) for v in variants}
+    if args.stage == "finetune":
+        options = {"variant": args.variant, "dataset": args.dataset, "weighting": args.weighting,
+                   "history": args.history}  # fmt: skip
+        return pipeline.finetune(preset, out, **options, force=args.force)
     return STAGES[args.stage](preset, out, force=args.force)
 
 

@@ -129,6 +129,23 @@ def export(
     return export_dataset(preset, out, variant, dataset or preset.annotate.export_dataset, force)
 
 
+def pretrain(preset: Preset, out: Path, force: bool = False) -> dict:
+    """Stage 0: the compact VLM's tokenizer and base weights (clcot_kit.training.stages)."""
+    from clcot_kit.training import stages as training  # torch and transformers: load on use
+
+    return training.pretrain(preset, out, force=force)
+
+
+def finetune(
+    preset: Preset, out: Path, variant: str | None = None, dataset: str | None = None,
+    weighting: str | None = None, history: int | None = None, force: bool = False,
+) -> dict:  # fmt: skip
+    """Stage 1: LoRA fine-tuning on one QA dataset (clcot_kit.training.stages)."""
+    from clcot_kit.training import stages as training
+
+    return training.finetune(preset, out, variant, dataset, weighting, history, force=force)
+
+
 def reproduce(preset: Preset, out: Path, force: bool = False) -> dict:
     """Every stage of this release, in order; a stage whose manifest is current is skipped."""
     with hold_run(out, "reproduce"):  # one lock for the whole run: no stage of another between
@@ -139,6 +156,8 @@ def reproduce(preset: Preset, out: Path, force: bool = False) -> dict:
             "demos": build_demos(preset, out, force),
             "clean": clean_demos(preset, out, force),
             "annotate": annotate(preset, out, variant_names(), force),
+            "pretrain": pretrain(preset, out, force),
+            "finetune": finetune(preset, out, force=force),
         }
 
 

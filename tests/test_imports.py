@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "clcot_kit"
-LAYERS = {"core": 0, "sim": 1, "demos": 2, "hcot": 3}
+LAYERS = {"core": 0, "sim": 1, "demos": 2, "hcot": 3, "training": 4}
 """Rank of each stage subpackage: data flows from lower to higher ranks only. Top-level modules
 (`__init__`, `__main__`, `pipeline`) rank above every stage."""
 TOP = 9

@@ -32,6 +32,12 @@ from clcot_kit.core.config_sensors import (  # noqa: F401  (re-exported)
     SensorNoiseConfig,
     check_noise_config,
 )
+from clcot_kit.core.config_training import (  # noqa: F401  (re-exported)
+    FinetuneConfig,
+    PolicyConfig,
+    PretrainConfig,
+    VlmConfig,
+)
 
 PRESETS = ("tiny", "small", "paper")
 DEFAULT_PRESET = "small"
@@ -190,6 +196,10 @@ class Preset:
     confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
     annotate: AnnotateConfig = field(default_factory=AnnotateConfig)
     noise: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
+    vlm: VlmConfig = field(default_factory=VlmConfig)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
 
 
 def _tiny() -> Preset:
@@ -217,6 +227,31 @@ def _tiny() -> Preset:
             train_episodes_per_scene=3,
             val_episodes_per_scene=3,
         ),
+        # A 32-wide, 1+1-layer VLM on the 64x64 frames (4 image tokens): CI trains both stages in
+        # seconds; it checks the machinery, not what the model learns.
+        vlm=replace(
+            base.vlm,
+            image_size=64,
+            vision_hidden=32,
+            vision_layers=1,
+            text_hidden=32,
+            text_layers=1,
+            heads=2,
+        ),
+        pretrain=replace(
+            base.pretrain, caption_frames=48, qa_repeats=1, steps=30, batch_size=8, warmup_steps=5
+        ),
+        finetune=replace(
+            base.finetune,
+            max_steps=20,
+            batch_size=8,
+            warmup_steps=2,
+            save_steps=10,
+            logging_steps=5,
+        ),
+        # CI's 20-step models write word salad up to the answer cap: 6 tokens (not 40) keep a
+        # 150-step episode of 6 rounds within seconds.
+        policy=replace(base.policy, batch_size=4, max_answer_tokens=6),
     )
 
 
@@ -245,6 +280,20 @@ def _paper() -> Preset:
         # Sample PNGs at 120x160, as the stored frames: full-size ones would take ~100 KB each,
         # tens of GB for the paper's sample count.
         annotate=replace(base.annotate, image_stride=4),
+        # A wider, deeper compact VLM for a CPU-days run (a GPU user sets finetune.base_model to
+        # a real InternVL checkpoint instead); the 120x160 sample images are resized to 128.
+        vlm=replace(base.vlm, vision_hidden=256, vision_layers=4, text_hidden=256, text_layers=4),
+        pretrain=replace(base.pretrain, caption_frames=20000, steps=10000),
+        # Table II exactly: lr 3e-4, batch 16 x accumulation 4, weight decay 0.006, warm-up 500,
+        # 3 epochs, no step cap.
+        finetune=replace(
+            base.finetune,
+            learning_rate=3e-4,
+            gradient_accumulation=4,
+            warmup_steps=500,
+            max_steps=-1,
+            save_steps=500,
+        ),
     )
 
 

@@ -1,7 +1,7 @@
 """The one stage mechanism: every stage of the pipeline runs through `run_stage`.
 
-A stage (`houses`, `episodes`, `random-agent`, `demos`, `clean`, `annotate`, `export`, and the
-coming training and evaluation stages) writes one folder under `runs/<preset>/`. `run_stage`:
+A stage (`houses`, `episodes`, `random-agent`, `demos`, `clean`, `annotate`, `export`, `pretrain`,
+`finetune`, and the coming evaluation stages) writes one folder under `runs/<preset>/`. `run_stage`:
 
 1. **locks** the run folder (clcot_kit.core.lock): a second run refuses at once, naming the pid;
 2. **finishes or undoes a swap** a killed run left half done;
@@ -13,8 +13,9 @@ coming training and evaluation stages) writes one folder under `runs/<preset>/`.
    saying why;
 5. **builds into a staging folder** (`<folder>.staging/`) and swaps it in whole only when complete:
    a failed or killed stage leaves the previous complete output, or none. A resumable stage
-   (`demos`, `annotate`) keeps its staging folder when interrupted and resumes it, if its inputs
-   are the same; with other inputs it refuses, naming what changed, unless `force`.
+   (`demos`, `annotate`, `pretrain`, `finetune`) keeps its staging folder when interrupted and
+   resumes it, if its inputs are the same; with other inputs it refuses, naming what changed,
+   unless `force`.
 
 Why not DVC or doit: see the README ("Why the kit has its own stage runner").
 """
@@ -102,6 +103,13 @@ STAGES: dict[str, StageSpec] = {s.name: s for s in (
               unit="demos annotated", subset_options=("variants",)),
     StageSpec("export", "exports/{variant}-{dataset}", ("annotate",), ("annotate",), (),
               "the dataset was exported"),
+    # the vocabulary of stage 0's tokenizer covers the QA variants' words: annotate is upstream
+    StageSpec("pretrain", "models/base", ("annotate",), (*SIM, "vlm", "pretrain"),
+              (*WORLD_DATA, "prompts/*.toml"), "the base model was pretrained", resumable=True),
+    # the base model (stage 0's manifest, or a local checkpoint) is in the options (`base`)
+    StageSpec("finetune", "models/{variant}-{dataset}-{weighting}-h{history}",
+              ("annotate", "clean"), ("vlm", "finetune", "confidence"), ("prompts/*.toml",),
+              "the model was fine-tuned", resumable=True),
 )}  # fmt: skip
 """Every stage, in pipeline order."""
 

@@ -1,0 +1,78 @@
+"""The fine-tuned CL-CoTNav policy in closed loop on `small`'s novel scenes (issue 12, §0's goal).
+
+    python benchmarks/policy_closed_loop.py                     # the models under runs/small/models
+    python benchmarks/policy_closed_loop.py --per-scene 5 --no-record
+
+Plays each fine-tuned stage-1 model found under runs/small/models/ (its multi-turn chain, batched,
+clcot_kit.training.closed_loop) and the human-like searcher on the same validation episodes (the
+val demonstrations' valid starts, the first `--per-scene` of each novel scene), and prints SR / SPL
+with 95% bootstrap intervals, the ratio of the policy's SR to the searcher's (the goal: >= 0.5;
+the paper's 58.5 / 93.7 = 0.62), how often an action answer could not be parsed, and the
+policy's env-steps/s. Fine-tune the models first, e.g.
+
+    python -m clcot_kit finetune --preset small --weighting uniform
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from results_file import machine_stamp, publish  # noqa: E402
+
+import clcot_kit as ck  # noqa: E402
+from clcot_kit.demos import prior_study as ps  # noqa: E402
+from clcot_kit.training.closed_loop import evaluate_policy, policy_from_folder  # noqa: E402
+
+
+def per_scene(episodes: list, k: int) -> list:
+    seen: dict[str, int] = {}
+    out = []
+    for e in episodes:
+        seen[e.scene_id] = seen.get(e.scene_id, 0) + 1
+        if seen[e.scene_id] <= k:
+            out.append(e)
+    return out
+
+
+def fmt(summary, key: str) -> str:
+    m = summary.metrics[key]
+    return f"{100 * m.mean:.1f} [{100 * m.low:.1f}, {100 * m.high:.1f}]"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--per-scene", type=int, default=10, help="episodes per val scene")
+    parser.add_argument("--batch", type=int, default=None, help="environments per batch")
+    parser.add_argument("--no-record", action="store_true")
+    args = parser.parse_args()
+    preset = ck.get_preset("small")
+    out = ck.run_dir(preset)
+    episodes = per_scene(ps.study_episodes(preset, "val"), args.per_scene)
+    searcher = ps.run_study(preset, episodes, ("searcher_layout",), workers=1)["searcher_layout"]
+    base = ck.metrics.summarize(searcher, ("success", "spl"), seed=0)
+    rows = [("episodes (val, novel scenes)", str(len(episodes))),
+            ("human-like searcher SR / SPL",
+             f"{fmt(base, 'success')} / {fmt(base, 'spl')}")]  # fmt: skip
+    for folder in sorted((out / "models").glob("*-h*")):
+        if not (folder / "training.json").is_file():
+            continue
+        policy = policy_from_folder(preset, folder, out)
+        result = evaluate_policy(preset, policy, episodes, batch_size=args.batch, keep_chains=0)
+        s, counts = result["summary"], result["counts"]
+        ratio = s.metrics["success"].mean / max(base.metrics["success"].mean, 1e-9)
+        unparsed = counts.get("unparsed", 0) / max(1, counts.get("steps", 1))
+        rows.append((f"{folder.name}: SR / SPL", f"{fmt(s, 'success')} / {fmt(s, 'spl')}"))
+        rows.append((f"{folder.name}: SR / searcher SR", f"{ratio:.2f}"))
+        rows.append((f"{folder.name}: unparsed actions; env-steps/s",
+                     f"{unparsed:.3f}; {result['env_steps_per_second']:.0f}"))  # fmt: skip
+    stamp = machine_stamp("one thread, small preset")
+    publish("policy_closed_loop", "The fine-tuned policy in closed loop", stamp, rows,
+            not args.no_record)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,177 @@
+"""The multi-turn policy: parsing and fallback counts on a scripted fake model, the KV cache
+against full recomputation, batched rows against single rows, and a batched closed-loop run."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from clcot_kit.core.actions import ACTION_NAMES, TURN_LEFT, TURN_RIGHT
+from clcot_kit.core.config import PolicyConfig, get_preset
+from clcot_kit.training.chat import questions
+from clcot_kit.training.model import build_vlm, pixel_values
+from clcot_kit.training.policy import ChainPolicy, run_batched
+from clcot_kit.training.tokenizer import build_tokenizer, build_vocabulary
+
+PRESET = get_preset("tiny")
+WORDS = ["I see a sofa on the left", "explore another room", "maybe", *ACTION_NAMES]
+
+
+@pytest.fixture(scope="module")
+def tok():
+    return build_tokenizer(build_vocabulary(WORDS + questions("hcot", "sofa")))
+
+
+class ScriptedModel(torch.nn.Module):
+    """Emits a fixed token script per row: one token each time a row is fed real tokens."""
+
+    def __init__(self, config, scripts: list[list[int]]):
+        super().__init__()
+        self.config, self.scripts = config, scripts
+        self.at = [0] * len(scripts)
+        self.vocab = config.text_config.vocab_size
+
+    def forward(self, input_ids, attention_mask, **kwargs):
+        width = input_ids.shape[1]
+        fed = attention_mask[:, -width:].sum(dim=1)
+        logits = torch.zeros((len(input_ids), 1, self.vocab))
+        for i in range(len(input_ids)):
+            if fed[i] > 0:
+                logits[i, 0, self.scripts[i][self.at[i]]] = 1.0
+                self.at[i] += 1
+        return SimpleNamespace(logits=logits, cache=None)
+
+
+def _script(tok, answers: list[str]) -> list[int]:
+    end = tok.convert_tokens_to_ids("<|im_end|>")
+    out = []
+    for a in answers:
+        out += tok.encode(a, add_special_tokens=False) + [end]
+    return out
+
+
+def test_parsing_fallback_and_cut_answers_are_counted(tok):
+    config = build_vlm(PRESET.vlm, tok).config
+    chain = ["I see a sofa on the left", "maybe", "maybe", "maybe", "explore another room"]
+    long = " ".join(["maybe"] * 50)
+    scripts = [
+        _script(tok, [*chain, "turn_right"]),
+        _script(tok, [*chain, "maybe"]),  # no action named: the fallback
+        _script(tok, [long, *chain[1:], "stop"]),  # the first answer is cut at 40 tokens
+    ]
+    scripts[2] = _script(tok, [" ".join(["maybe"] * 40)]) + scripts[2][51:]
+    policy = ChainPolicy(ScriptedModel(config, scripts), tok, "hcot", 2, PolicyConfig())
+    frames = np.zeros((3, 64, 64, 3), np.uint8)
+    out = policy.act(frames, ["sofa", "sofa", "sofa"], [[1], [], [2, 2, 2]])
+    assert [d.action for d in out] == [TURN_RIGHT, TURN_LEFT, 0]
+    assert [d.parsed for d in out] == [True, False, True]
+    assert policy.counts == {"steps": 3, "unparsed": 1, "cut answers": 1}
+    assert out[0].conversation[1]["value"] == "I see a sofa on the left"
+    assert (
+        out[0]
+        .conversation[0]["value"]
+        .startswith("<image>\nYour last 2 actions: none, move_forward.")
+    )
+    assert out[1].conversation[-2]["value"].startswith("Which action do you take now?")
+    assert len(out[0].conversation) == 12
+
+
+def _random_model(tok):
+    model = build_vlm(PRESET.vlm, tok)
+    torch.manual_seed(1)
+    for p in model.parameters():
+        p.data.normal_(0.0, 0.5)  # varied greedy tokens, so any cache error shows
+    return model
+
+
+def test_the_cache_gives_what_full_recomputation_gives(tok):
+    model = _random_model(tok)
+    policy = ChainPolicy(model, tok, "hcot", 2, PolicyConfig(max_answer_tokens=12))
+    frame = np.random.default_rng(0).integers(0, 255, (1, 64, 64, 3), dtype=np.uint8)
+    got = policy.act(frame, ["sofa"], [[1, 3]])[0]
+    ids = policy.first_prompt("sofa", [1, 3])
+    pv = pixel_values(frame, 64)
+    want = []
+    with torch.no_grad():
+        for _ in range(12):
+            nxt = int(
+                model(input_ids=torch.tensor([ids + want]), pixel_values=pv).logits[0, -1].argmax()
+            )
+            if nxt == policy.end:
+                break
+            want.append(nxt)
+    assert got.conversation[1]["value"] == tok.decode(want, skip_special_tokens=True).strip()
+
+
+def test_batched_rows_answer_as_single_rows(tok):
+    policy = ChainPolicy(_random_model(tok), tok, "hcot", 3, PolicyConfig(max_answer_tokens=8))
+    frames = np.random.default_rng(2).integers(0, 255, (3, 64, 64, 3), dtype=np.uint8)
+    targets, past = ["sofa", "bed", "sofa"], [[1, 1, 2], [], [5]]
+    batch = policy.act(frames, targets, past)
+    for i in range(3):
+        assert policy.act(frames[i : i + 1], targets[i : i + 1], past[i : i + 1])[0] == batch[i]
+
+
+class _OnlyObservation:
+    """An env wrapper whose observations record which keys the policy reads."""
+
+    def __init__(self, env, seen):
+        self.env, self.seen, self.unwrapped = env, seen, env.unwrapped
+
+    def _wrap(self, obs):
+        return _Recording(obs, self.seen)
+
+    def reset(self, **kw):
+        obs, info = self.env.reset(**kw)
+        return self._wrap(obs), info
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        return self._wrap(obs), r, term, trunc, info
+
+
+class _Recording(dict):
+    def __init__(self, obs, seen):
+        super().__init__(obs)
+        self.seen = seen
+
+    def __getitem__(self, key):
+        self.seen.add(key)
+        return super().__getitem__(key)
+
+
+def test_a_batched_run_plays_every_episode_from_observations_only(tok):
+    from clcot_kit.sim.env import ObjectNavEnv
+    from clcot_kit.sim.house import scene_ids
+    from clcot_kit.sim.world import sample_episodes
+
+    episodes = sample_episodes(PRESET, scene_ids(PRESET.splits)["val"][:1], 3, 0, prefix="v_")
+    config = build_vlm(PRESET.vlm, tok).config
+    turn = _script(tok, ["maybe"] * 5 + ["turn_left"]) * 200
+    seen: set[str] = set()
+    policy = ChainPolicy(ScriptedModel(config, [turn] * 2), tok, "hcot", 1)
+    make = lambda: _OnlyObservation(ObjectNavEnv(preset=PRESET, split="val"), seen)  # noqa: E731
+    policy.model.at = [0, 0]
+    trajectories, chains = run_batched(make, _Rebatching(policy), episodes, 2, progress=False)
+    assert [t.episode.episode_id for t in trajectories] == [e.episode_id for e in episodes]
+    assert all(
+        set(t.actions) == {TURN_LEFT} and len(t.actions) == PRESET.task.max_steps
+        for t in trajectories
+    )
+    assert seen == {"rgb", "objectgoal"}
+    assert len(chains[0]) == PRESET.task.max_steps and chains[0][0].parsed
+
+
+class _Rebatching:
+    """Gives the scripted model one script row per live environment."""
+
+    def __init__(self, policy):
+        self.policy = policy
+
+    def act(self, frames, targets, histories):
+        model = self.policy.model
+        model.scripts, model.at = [model.scripts[0]] * len(targets), [0] * len(targets)
+        return self.policy.act(frames, targets, histories)
