@@ -49,8 +49,9 @@ sys.path.insert(0, str(REPO))
 from clcot_kit.core.stage import STAGES  # noqa: E402 - after the path, when run as a script
 
 PRESET = "tiny"
-ORDER = ("houses", "episodes", "random-agent", "demos", "clean", "annotate")
-WEIGHTS = {"houses": 1, "episodes": 1, "random-agent": 1, "demos": 3, "clean": 1, "annotate": 3}
+ORDER = ("houses", "episodes", "random-agent", "demos", "clean", "annotate", "pretrain", "finetune")
+WEIGHTS = {"houses": 1, "episodes": 1, "random-agent": 1, "demos": 3, "clean": 1, "annotate": 3,
+           "pretrain": 1, "finetune": 1}  # fmt: skip
 """Share of the kill points beyond the two (one per signal) every stage gets."""
 KILLED = {"INT": (130, -signal.SIGINT), "KILL": (-signal.SIGKILL,)}
 """Exit codes of a run that died of the signal (130: the CLI's KeyboardInterrupt handler)."""

@@ -12,10 +12,11 @@ import faults  # tests/faults.py: pytest puts tests/ on sys.path
 
 POINTS = 22
 SEED = 10
-WEIGHTS = {"houses": 1, "episodes": 1, "random-agent": 1, "demos": 0, "clean": 1, "annotate": 5}
+WEIGHTS = {"houses": 1, "episodes": 1, "random-agent": 1, "demos": 0, "clean": 1, "annotate": 5,
+           "pretrain": 0, "finetune": 0}  # fmt: skip
 """How the kill points beyond two per stage are shared: 3 per short stage, 8 for annotate, only
 the two (one chain) for demos, whose trial costs a whole collection and a process pool per run
-(make faults gives it a quarter of its 100)."""
+(make faults gives it a quarter of its 100), and for the two training stages (a trial retrains)."""
 
 
 def test_reproduce_killed_anywhere_reruns_to_identical_files(tmp_path):

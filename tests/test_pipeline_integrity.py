@@ -40,7 +40,8 @@ CODE = Path(clcot_kit.__file__).resolve().parents[1]
 """The checkout under test: subprocesses run the same code as this process."""
 TINY = get_preset("tiny")
 FOLDERS = {"houses": "houses", "episodes": "episodes", "random-agent": "sim",
-           "demos": "demos/raw", "clean": "demos/clean", "annotate": "qa"}  # fmt: skip
+           "demos": "demos/raw", "clean": "demos/clean", "annotate": "qa",
+           "pretrain": "models/base", "finetune": "models/hcot-hd70k-confidence-h4"}  # fmt: skip
 VAL_DONE = 6
 """Human val demos collected when the `interrupted` run was stopped (tiny has 10)."""
 

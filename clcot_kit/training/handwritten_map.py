@@ -23,7 +23,7 @@ cells near obstacles cost more, cells within `inflate` of one are closed.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
@@ -33,8 +33,9 @@ from scipy.sparse.csgraph import dijkstra
 from clcot_kit.core import layout
 from clcot_kit.core.config import Preset
 
-if TYPE_CHECKING:
-    from clcot_kit.training.handwritten import HandwrittenConfig
+HandwrittenConfig = Any
+"""clcot_kit.training.handwritten.HandwrittenConfig: not imported, as handwritten imports this
+module (the package has no import cycles, tests/test_imports.py)."""
 
 _NEIGHBOURS = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
 ROOM_NAMES = tuple(layout.ROOM_TYPES)
