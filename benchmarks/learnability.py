@@ -181,7 +181,7 @@ def closed(args, preset: ck.Preset, out: Path) -> tuple[list[tuple[str, str]], l
     10 minutes (`--policies`)."""
     episodes = ps.study_episodes(preset, "val")
     if args.quick:
-        episodes = per_scene(episodes, 5)
+        episodes = ps.first_per_scene(episodes, 5)
     rows = [("closed loop: val episodes (houses), greedy actions",
              f"{len(episodes)} ({len({e.scene_id for e in episodes})})")]  # fmt: skip
     missing = []
@@ -216,16 +216,6 @@ def closed_rows(name: str, done: dict, preset: ck.Preset) -> list[tuple[str, str
 
 def cell(m) -> str:
     return f"{100 * m.mean:.1f} [{100 * m.low:.1f}, {100 * m.high:.1f}]"
-
-
-def per_scene(episodes: list, k: int) -> list:
-    seen: dict[str, int] = {}
-    out = []
-    for e in episodes:
-        seen[e.scene_id] = seen.get(e.scene_id, 0) + 1
-        if seen[e.scene_id] <= k:
-            out.append(e)
-    return out
 
 
 def saved_rows(out: Path, name: str) -> list[tuple[str, str]]:

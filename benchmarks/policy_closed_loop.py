@@ -28,16 +28,6 @@ from clcot_kit.demos import prior_study as ps  # noqa: E402
 from clcot_kit.training.closed_loop import evaluate_policy, policy_from_folder  # noqa: E402
 
 
-def per_scene(episodes: list, k: int) -> list:
-    seen: dict[str, int] = {}
-    out = []
-    for e in episodes:
-        seen[e.scene_id] = seen.get(e.scene_id, 0) + 1
-        if seen[e.scene_id] <= k:
-            out.append(e)
-    return out
-
-
 def fmt(summary, key: str) -> str:
     m = summary.metrics[key]
     return f"{100 * m.mean:.1f} [{100 * m.low:.1f}, {100 * m.high:.1f}]"
@@ -51,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
     preset = ck.get_preset("small")
     out = ck.run_dir(preset)
-    episodes = per_scene(ps.study_episodes(preset, "val"), args.per_scene)
+    episodes = ps.first_per_scene(ps.study_episodes(preset, "val"), args.per_scene)
     searcher = ps.run_study(preset, episodes, ("searcher_layout",), workers=1)["searcher_layout"]
     base = ck.metrics.summarize(searcher, ("success", "spl"), seed=0)
     rows = [("episodes (val, novel scenes)", str(len(episodes))),

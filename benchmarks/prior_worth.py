@@ -36,19 +36,6 @@ OLD_SEARCHER = {"semantic_weight": 1.0, "guess_noise": 5.0, "detour_rate": 0.5}
 """Issue 10's searcher defaults, for the cost comparison."""
 
 
-def per_scene(episodes: list, k: int | None) -> list:
-    """The first `k` episodes of each scene (all when k is None)."""
-    if k is None:
-        return episodes
-    seen: dict[str, int] = {}
-    out = []
-    for e in episodes:
-        seen[e.scene_id] = seen.get(e.scene_id, 0) + 1
-        if seen[e.scene_id] <= k:
-            out.append(e)
-    return out
-
-
 def seconds_per_episode(preset: ck.Preset, episodes: list) -> float:
     start = time.perf_counter()
     ps.run_study(preset, episodes, ("searcher_layout",), workers=1)
@@ -76,8 +63,8 @@ def cost_rows(preset: ck.Preset, results: dict) -> list[tuple[str, str]]:
         house=old_house,
         searcher=replace(preset.searcher, **OLD_SEARCHER),
     )
-    old_episodes = per_scene(ps.study_episodes(old, "val"), 5)  # builds the worlds: warm
-    new_episodes = per_scene(ps.study_episodes(preset, "val"), 5)
+    old_episodes = ps.first_per_scene(ps.study_episodes(old, "val"), 5)  # builds the worlds: warm
+    new_episodes = ps.first_per_scene(ps.study_episodes(preset, "val"), 5)
     times = {"new": [], "old": []}
     for _ in range(2):  # alternated, the faster of two: other load on the machine comes and goes
         times["old"].append(seconds_per_episode(old, old_episodes))
@@ -100,8 +87,8 @@ def main() -> None:
     parser.add_argument("--train-per-scene", type=int, default=8)
     args = parser.parse_args()
     preset = ck.get_preset("small")
-    val = per_scene(ps.study_episodes(preset, "val"), args.val_per_scene)
-    train = per_scene(ps.study_episodes(preset, "train"), args.train_per_scene)
+    val = ps.first_per_scene(ps.study_episodes(preset, "val"), args.val_per_scene)
+    train = ps.first_per_scene(ps.study_episodes(preset, "train"), args.train_per_scene)
     results = ps.run_study(preset, val, ps.AGENTS, workers=args.workers)
     rows = [("val episodes (houses)", f"{len(val)} ({len({e.scene_id for e in val})})")]
     rows += ps.worth_table(results, by_house=True, seed=preset.seed)

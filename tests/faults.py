@@ -59,6 +59,8 @@ TIMEOUT = 900
 """Seconds after which a run counts as hung (tiny `reproduce` takes 30 to 90)."""
 CHAIN = 3
 """Kills per trial before its clean rerun (fewer when the stage finishes first)."""
+FOLDER_FIELDS = {"variant": "hcot", "dataset": "hd70k", "weighting": "confidence", "history": 4}
+"""The option fields of the one stage-1 folder `reproduce --preset tiny` writes."""
 LAST_POINT = "swap: staging moved in"
 """After a kill here the stage is complete: nothing is left to kill in a rerun."""
 
@@ -240,7 +242,7 @@ def run_trial(ref: Reference, stage: str, kills: list, rng: random.Random, work:
     trial, root = Trial(stage), work / "trial"
     shutil.rmtree(root, ignore_errors=True)
     shutil.copytree(ref.root, root, symlinks=True)
-    folder = root / PRESET / STAGES[stage].folder
+    folder = root / PRESET / STAGES[stage].folder.format(**FOLDER_FIELDS)
     shutil.rmtree(folder)
     ahead = ref.counts[stage]
     for i, (sig, timed) in enumerate(kills):

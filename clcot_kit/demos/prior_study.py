@@ -57,6 +57,20 @@ def study_episodes(preset: Preset, split: str = "val") -> list[EpisodeRecord]:
     return [t.episode for t in raw_tasks(preset, split)[1]]
 
 
+def first_per_scene(episodes: list[EpisodeRecord], k: int | None) -> list[EpisodeRecord]:
+    """The first `k` episodes of each scene, in order (all of them when k is None): a smaller
+    study that still covers every house."""
+    if k is None:
+        return list(episodes)
+    seen: dict[str, int] = {}
+    out = []
+    for e in episodes:
+        seen[e.scene_id] = seen.get(e.scene_id, 0) + 1
+        if seen[e.scene_id] <= k:
+            out.append(e)
+    return out
+
+
 def run_one(preset: Preset, name: str, episode: EpisodeRecord) -> dict:
     """One agent on one episode under the task's step limit: its outcome record."""
     task = DemoTask(episode.episode_id, "val", episode, name)
