@@ -22,6 +22,7 @@ from dataclasses import asdict, replace
 from functools import partial
 from pathlib import Path
 
+import torch
 from peft import LoraConfig, PeftModel, get_peft_model
 from transformers import AutoTokenizer
 
@@ -220,6 +221,9 @@ def add_lora(model, cfg, new_tokens: list[int] | None = None) -> PeftModel:
     """peft LoRA adapters on the decoder's projections (FinetuneConfig's fields), and trainable
     embedding rows for `new_tokens` (the action tokens ensure_action_tokens added)."""
     tokens = {"embed_tokens": list(new_tokens)} if new_tokens else None
+    # LoRA's A matrices start random: seed here, or they would depend on what this process ran
+    # before (reproduce trains stage 0 first; a rerun of stage 1 alone does not)
+    torch.manual_seed(cfg.seed)
     lora = LoraConfig(r=cfg.lora_r, lora_alpha=cfg.lora_alpha, lora_dropout=cfg.lora_dropout,
                       target_modules=cfg.target_modules,
                       trainable_token_indices=tokens)  # fmt: skip
