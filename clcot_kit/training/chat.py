@@ -72,7 +72,9 @@ def to_messages(conversation: list[dict], placeholder: str) -> list[dict]:
     return messages
 
 
-def _ids(tokenizer: PreTrainedTokenizerBase, messages: list[dict], prompt: bool) -> list[int]:
+def chat_ids(tokenizer: PreTrainedTokenizerBase, messages: list[dict], prompt: bool) -> list[int]:
+    """The token ids of chat messages through the tokenizer's own template (the policy's prompts
+    and chunks)."""
     ids = tokenizer.apply_chat_template(
         messages, tokenize=True, add_generation_prompt=prompt, return_dict=False
     )

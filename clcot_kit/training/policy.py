@@ -33,7 +33,7 @@ from clcot_kit.core import layout
 from clcot_kit.core.actions import ACTION_NAMES
 from clcot_kit.core.config_training import PolicyConfig
 from clcot_kit.hcot import prompts as pr
-from clcot_kit.training.chat import history_text, questions, to_messages
+from clcot_kit.training.chat import chat_ids, questions, to_messages, with_history
 from clcot_kit.training.model import image_placeholder, image_size, pixel_values
 from clcot_kit.training.tokenizer import IM_END
 
@@ -74,19 +74,17 @@ class ChainPolicy:
 
     # ---- the fixed text between answers --------------------------------------------------------
     def _messages(self, target: str, previous: list[int], turns: int) -> list[dict]:
-        qs = questions(self.variant, target)
+        """The first `turns` questions with placeholder answers, the history line written as in
+        training (chat.with_history)."""
+        qs = questions(self.variant, target)[:turns]
         conversation = []
-        for j, q in enumerate(qs[:turns]):
-            if j == 0:
-                text = history_text(previous, self.history)
-                head, _, rest = q.partition("\n")
-                q = f"{head}\n{text} {rest}" if text else q
+        for q in qs:
             conversation += [{"from": "human", "value": q}, {"from": "gpt", "value": DUMMY_ANSWER}]
+        conversation = with_history(conversation, previous, self.history)
         return to_messages(conversation, self.placeholder)
 
     def _ids(self, messages: list[dict], prompt: bool) -> list[int]:
-        return list(self.tok.apply_chat_template(
-            messages, tokenize=True, add_generation_prompt=prompt, return_dict=False))  # fmt: skip
+        return chat_ids(self.tok, messages, prompt)
 
     def first_prompt(self, target: str, previous: list[int]) -> list[int]:
         return self._ids(self._messages(target, previous, 1)[:1], prompt=True)
