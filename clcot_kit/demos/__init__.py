@@ -13,6 +13,8 @@ Table I rows and their layout), `analysis` (measuring demonstrations: why traini
 validation's). The searcher's frontier scoring is `frontier_choice`. `FrontierExplorer` (a
 classic frontier explorer with perfect recognition, with or without the layout prior) and
 `prior_study` (what the prior is worth, benchmarks/prior_worth.py) measure the houses' priors.
+`ReactiveDemonstrator` keeps no map: its every action follows from its frame, its last step and
+its last actions (issue 12, §0's second route; clcot_kit.training.reactive_study).
 
 Data flow: sampled episodes (`clcot_kit.sim`) -> `collect` runs both demonstrators in `ObjectNavEnv`
 and writes `demos/raw/` -> `cleaning` removes the defects, balances, and cuts the raw set into the
@@ -31,6 +33,7 @@ from clcot_kit.demos import (
     frontier_choice,
     oracle,
     prior_study,
+    reactive,
     record,
     rollout,
     searcher,
@@ -40,6 +43,7 @@ from clcot_kit.demos import (
 from clcot_kit.demos.explorer import FrontierExplorer
 from clcot_kit.demos.files import DemoSet, load_demos, save_demos
 from clcot_kit.demos.oracle import ShortestPathOracle
+from clcot_kit.demos.reactive import ReactiveDemonstrator
 from clcot_kit.demos.record import Demo
 from clcot_kit.demos.searcher import HumanLikeSearcher
 
@@ -48,6 +52,7 @@ __all__ = [
     "DemoSet",
     "FrontierExplorer",
     "HumanLikeSearcher",
+    "ReactiveDemonstrator",
     "ShortestPathOracle",
     "analysis",
     "cleaning",
@@ -59,6 +64,7 @@ __all__ = [
     "load_demos",
     "oracle",
     "prior_study",
+    "reactive",
     "record",
     "rollout",
     "save_demos",

@@ -11,6 +11,7 @@
     policy         the batched multi-turn policy with the KV cache; closed_loop: playing episodes
     learnability   how predictable the action label is from what the policy sees (issue 12, §0)
     handwritten    a hand-written observation-only policy, the yardstick
+    reactive_study §0's second route: imitating a demonstrator whose reason the policy can see
 
 Importing a module here loads torch (the package itself does not).
 """

@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from clcot_kit.core import layout
-from clcot_kit.core.actions import MOVE_FORWARD, N_ACTIONS
+from clcot_kit.core.actions import MOVE_FORWARD, N_ACTIONS, STOP
 from clcot_kit.core.config import Preset
 from clcot_kit.core.io import write_atomic
 from clcot_kit.core.records import EpisodeRecord
@@ -81,6 +81,9 @@ class TrainConfig:
     weight_decay: float = 1e-4
     seed: int = 0
     """Seeds the weights and the batch order: the same seed gives the same predictions."""
+    stop_weight: float = 1.0
+    """Cross-entropy weight of the stop class (the others have 1). A demonstration stops once, so
+    stop is ~0.2% of the labels; 1 is the plain loss the study reports."""
 
 
 class LearnabilityNet(nn.Module):
@@ -204,8 +207,10 @@ def _epoch(net, opt, table, rows, inputs, bags, labels, cfg: TrainConfig) -> flo
     total = 0.0
     for i in range(0, len(rows), cfg.batch_size):
         batch_rows = rows[i : i + cfg.batch_size]
+        weight = torch.ones(N_ACTIONS)
+        weight[STOP] = cfg.stop_weight
         loss = nn.functional.cross_entropy(
-            net(table_batch(table, batch_rows, inputs, bags)), labels[batch_rows]
+            net(table_batch(table, batch_rows, inputs, bags)), labels[batch_rows], weight=weight
         )
         opt.zero_grad()
         loss.backward()
