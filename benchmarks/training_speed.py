@@ -1,6 +1,6 @@
 """How fast the compact VLM trains and acts on this CPU, measured in one run (issue 12, §9).
 
-    python benchmarks/training_speed.py              # ~5 min; updates RESULTS.md
+    python benchmarks/training_speed.py              # ~9 min; updates RESULTS.md
     python benchmarks/training_speed.py --no-record
 
 1. **Matmul bound**: a float32 1024 x 1024 matmul on one thread, GFLOP/s: what this core can do.
@@ -8,9 +8,12 @@
    runs/small has them (synthetic conversations of the same length otherwise): samples/s, and the
    fraction of the matmul bound the model's FLOPs reach (a training step costs ~6 x parameters x
    tokens FLOPs with full weights; with LoRA the frozen weights get no weight gradient, ~4 x).
-3. **Policy**: the multi-turn ChainPolicy's env-steps/s, batched (16 and 64 environments' frames
-   decoded together) and one environment's per-step latency, with the fine-tuned `small` model
-   when runs/small has it (else the base model, whose answers run to the token cap: slower).
+3. **Policy**: the multi-turn ChainPolicy's env-steps/s, batched (16, 64 and 128 environments'
+   frames decoded together) and one environment's per-step latency, with the fine-tuned `small`
+   model when runs/small has it (else the base model, whose answers run to the token cap:
+   slower). Each beside the same policy through the model's own forward (`direct=False`, the
+   path before issue 12 §5) in this run, and the matmul bound: the act's matmul FLOPs at the
+   measured GFLOP/s (attention reads the KV cache from memory: no FLOP bound shows that).
 4. **Peak RSS** of this process (goal: under 2 GB for tiny and small).
 """
 
@@ -92,7 +95,40 @@ def training_rows(preset, out: Path, steps: int, bound: float) -> list[tuple[str
     ]
 
 
-def policy_rows(preset, out: Path, batches: tuple[int, ...]) -> list[tuple[str, str]]:
+def policy_rows(preset, out: Path, batches: tuple[int, ...], bound: float) -> list[tuple[str, str]]:
+    """The policy (its fast path, training.decoding.CachedRows) against the same policy through
+    the model's own forward and transformers' cache (`direct=False`, the path before issue 12
+    §5: LoRA unmerged, every row at every step), on the same frames in this run; and against
+    the matmul bound: the act's matmul FLOPs (counted by torch's profiler) at `bound` GFLOP/s."""
+    ours, before, which = _policies(preset, out)
+    rows = [("policy model", which), ("policy fast path (decoding.CachedRows)", str(ours.direct))]
+    rng, same, total = np.random.default_rng(0), 0, 0
+    for b in (1, *batches):
+        frames = rng.integers(0, 255, (b, preset.camera.height, preset.camera.width, 3), np.uint8)
+        args = frames, ["sofa"] * b, [[1, 2]] * b
+        fast, ours_decisions = _seconds(ours, args, 5 if b == 1 else 3)
+        slow, before_decisions = _seconds(before, args, 3 if b <= 16 else 2)
+        same += sum(x == y for x, y in zip(ours_decisions, before_decisions, strict=True))
+        total += b
+        if b == 1:
+            label, value = "one environment: ms per step", f"{fast * 1e3:.0f} vs {slow * 1e3:.0f}"
+        else:
+            label, value = f"batch {b}: env-steps/s", f"{b / fast:.1f} vs {b / slow:.1f}"
+        rows.append((f"{label}, ours vs the model's own forward", f"{value} ({slow / fast:.1f}x)"))
+        flops = _matmul_flops(ours, args) / b
+        at_bound = bound * 1e9 / flops
+        rows.append((f"batch {b}: matmul MFLOP per env-step; env-steps/s at the matmul bound "
+                     "(ours' fraction of it)",
+                     f"{flops / 1e6:.0f}; {at_bound:.0f} ({b / fast / at_bound:.2f})"))  # fmt: skip
+    rows.append(("decisions equal, ours and the model's own forward", f"{same}/{total}"))
+    cut = ours.counts["cut answers"] / max(1, ours.counts["steps"])
+    rows.append(("answers cut at the token cap, per step", f"{cut:.2f}"))
+    return rows
+
+
+def _policies(preset, out: Path) -> tuple[ChainPolicy, ChainPolicy, str]:
+    """(ours, the same through the model's own forward, which model): the fine-tuned `small`
+    model when runs/small has it, else the base model."""
     folder = stages.finetuned_folder(preset, out)
     if (folder / "training.json").is_file():
         model, tok, cfg = stages.load_finetuned(folder, out)
@@ -100,21 +136,33 @@ def policy_rows(preset, out: Path, batches: tuple[int, ...]) -> list[tuple[str, 
     else:
         model, tok = load_vlm(out / "models" / "base")
         which, history = "base (no stage 1 yet)", preset.finetune.history_actions
-    policy = ChainPolicy(model, tok, "hcot", history, preset.policy)
-    rng = np.random.default_rng(0)
-    rows = [("policy model", which)]
-    for b in (1, *batches):
-        frames = rng.integers(0, 255, (b, preset.camera.height, preset.camera.width, 3), np.uint8)
-        policy.act(frames, ["sofa"] * b, [[1, 2]] * b)  # warm-up
-        start, reps = time.perf_counter(), 3 if b > 1 else 5
-        for _ in range(reps):
-            policy.act(frames, ["sofa"] * b, [[1, 2]] * b)
-        seconds = (time.perf_counter() - start) / reps
-        label = "one environment: latency per step" if b == 1 else f"batch {b}: env-steps/s"
-        rows.append((label, f"{seconds * 1000:.0f} ms" if b == 1 else f"{b / seconds:.1f}"))
-    cut = policy.counts["cut answers"] / max(1, policy.counts["steps"])
-    rows.append(("answers cut at the token cap, per step", f"{cut:.2f}"))
-    return rows
+    ours = ChainPolicy(model, tok, "hcot", history, preset.policy)
+    before = ChainPolicy(model, tok, "hcot", history, preset.policy, direct=False)
+    return ours, before, which
+
+
+def _seconds(policy: ChainPolicy, args: tuple, reps: int) -> tuple[float, list]:
+    """Seconds per act, the best of `reps` after a warm-up (the machine is shared), and the
+    decisions."""
+    policy.act(*args)
+    times = []
+    for _ in range(reps):
+        start = time.perf_counter()
+        decisions = policy.act(*args)
+        times.append(time.perf_counter() - start)
+    return min(times), decisions
+
+
+MATMULS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::conv2d"}
+
+
+def _matmul_flops(policy: ChainPolicy, args: tuple) -> float:
+    """FLOPs of the matrix products (and the patch convolution) of one act."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+        policy.act(*args)
+    return float(sum(e.flops for e in prof.key_averages() if e.key in MATMULS))
 
 
 def main() -> None:
@@ -129,7 +177,7 @@ def main() -> None:
     rows = [("matmul bound, float32 1024^2, one thread: GFLOP/s", f"{bound:.1f}")]
     rows += training_rows(preset, out, args.steps, bound)
     if (out / "models" / "base" / "config.json").is_file():
-        rows += policy_rows(preset, out, (16, 64))
+        rows += policy_rows(preset, out, (16, 64, 128), bound)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     rows.append(("peak RSS of this process", f"{peak:.0f} MB"))
     stamp = machine_stamp("one thread, small preset")

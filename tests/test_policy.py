@@ -1,5 +1,6 @@
 """The multi-turn policy: parsing and fallback counts on a scripted fake model, the KV cache
-against full recomputation, batched rows against single rows, and a batched closed-loop run."""
+against full recomputation, batched rows against single rows, the fast decoding path against the
+model's own forward (and a LoRA model against its merged copy), and a batched closed-loop run."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import torch
 
 from clcot_kit.core.actions import ACTION_NAMES, TURN_LEFT, TURN_RIGHT
 from clcot_kit.core.config import PolicyConfig, get_preset
+from clcot_kit.training import decoding, stages
 from clcot_kit.training.chat import questions
 from clcot_kit.training.model import build_vlm, pixel_values
 from clcot_kit.training.policy import ChainPolicy, run_batched
@@ -90,6 +92,7 @@ def _random_model(tok):
 def test_the_cache_gives_what_full_recomputation_gives(tok):
     model = _random_model(tok)
     policy = ChainPolicy(model, tok, "hcot", 2, PolicyConfig(max_answer_tokens=12))
+    assert policy.direct  # the fast path (decoding.CachedRows)
     frame = np.random.default_rng(0).integers(0, 255, (1, 64, 64, 3), dtype=np.uint8)
     got = policy.act(frame, ["sofa"], [[1, 3]])[0]
     ids = policy.first_prompt("sofa", [1, 3])
@@ -106,13 +109,62 @@ def test_the_cache_gives_what_full_recomputation_gives(tok):
     assert got.conversation[1]["value"] == tok.decode(want, skip_special_tokens=True).strip()
 
 
-def test_batched_rows_answer_as_single_rows(tok):
-    policy = ChainPolicy(_random_model(tok), tok, "hcot", 3, PolicyConfig(max_answer_tokens=8))
+@pytest.mark.parametrize("direct", [True, False])
+def test_batched_rows_answer_as_single_rows(tok, direct):
+    config = PolicyConfig(max_answer_tokens=8)
+    policy = ChainPolicy(_random_model(tok), tok, "hcot", 3, config, direct=direct)
     frames = np.random.default_rng(2).integers(0, 255, (3, 64, 64, 3), dtype=np.uint8)
-    targets, past = ["sofa", "bed", "sofa"], [[1, 1, 2], [], [5]]
+    # a target of three words: prompts and chunks of other lengths, so rows are left-padded
+    targets, past = ["sofa", "chest of drawers", "sofa"], [[1, 1, 2], [], [5]]
     batch = policy.act(frames, targets, past)
     for i in range(3):
         assert policy.act(frames[i : i + 1], targets[i : i + 1], past[i : i + 1])[0] == batch[i]
+
+
+def test_the_fast_path_gives_the_logits_of_the_models_own_forward(tok):
+    """decoding.CachedRows (own cache, the decoder written out, rows that ended leaving the decode
+    steps) against decoding.Rows (the model's own forward and cache), fed the same tokens."""
+    model = decoding.inference_copy(_random_model(tok))
+    pad, end = tok.pad_token_id, tok.convert_tokens_to_ids("<|im_end|>")
+    fast = decoding.CachedRows(model, decoding.Decoder(model), 4, pad, end, capacity=120)
+    slow = decoding.Rows(model, 4, pad, end)
+    policy = ChainPolicy(model, tok, "hcot", 2)
+    targets = ["sofa", "chest of drawers", "bed", "tv monitor"]
+    prompts = [policy.first_prompt(t, h) for t, h in zip(targets, [[1], [], [2], [5]], strict=True)]
+    assert len({len(p) for p in prompts}) > 1  # left padding in the prefill
+    frames = np.random.default_rng(3).integers(0, 255, (4, 64, 64, 3), dtype=np.uint8)
+    fed = [(p.feed(prompts, pixel_values(frames, 64))) for p in (fast, slow)]
+    torch.testing.assert_close(*fed)
+    live = torch.ones(4, dtype=torch.bool)
+    for step in range(8):
+        live[[0, 2, 3]] = step < 3  # then one live row of four: the fast path narrows
+        tokens = fed[0].argmax(dim=-1)
+        fed = [p.step(tokens, live) for p in (fast, slow)]
+        torch.testing.assert_close(fed[0][live], fed[1][live])
+    assert fast.rows is not None and len(fast.rows) == 1
+    cut = np.array([False, True, False, False])
+    chunks = [policy.chunks(t)[0] for t in targets]
+    fed = [p.feed(chunks, closing=cut) for p in (fast, slow)]  # every row again
+    torch.testing.assert_close(*fed)
+    fed = [p.step(fed[0].argmax(dim=-1), torch.ones(4, dtype=torch.bool)) for p in (fast, slow)]
+    torch.testing.assert_close(*fed)
+
+
+def test_a_lora_model_acts_as_its_merged_copy(tok):
+    model = stages.add_lora(_random_model(tok), PRESET.finetune)
+    for name, p in model.named_parameters():
+        if "lora_B" in name:  # B starts at zero: without this merging would change nothing
+            p.data.normal_(0.0, 0.5)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    config = PolicyConfig(max_answer_tokens=8)
+    fast = ChainPolicy(model, tok, "hcot", 2, config)
+    slow = ChainPolicy(model, tok, "hcot", 2, config, direct=False)
+    assert fast.direct and not slow.direct
+    frames = np.random.default_rng(4).integers(0, 255, (3, 64, 64, 3), dtype=np.uint8)
+    args = frames, ["sofa", "bed", "sofa"], [[1], [], [2, 3]]
+    assert fast.act(*args) == slow.act(*args)
+    after = model.state_dict()  # the caller's model: still its adapters, unmerged
+    assert after.keys() == before.keys() and all(torch.equal(after[k], before[k]) for k in after)
 
 
 class _OnlyObservation:

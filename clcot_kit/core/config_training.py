@@ -130,8 +130,9 @@ class FinetuneConfig:
 class PolicyConfig:
     """The multi-turn policy: the fine-tuned model answers the rounds, then the action."""
 
-    batch_size: int = 16
-    """Environments stepped together (one batched decode per step)."""
+    batch_size: int = 64
+    """Environments stepped together (one batched decode per step). 64: on small the rate levels
+    off between 64 and 128 (benchmarks/training_speed.py: ~40 env-steps/s, 16 gives a third)."""
     max_answer_tokens: int = 40
     """Longest answer of one round, tokens; a longer one is cut and counts as unparsed."""
     fallback_action: str = "turn_left"

@@ -9,6 +9,7 @@
     run            one Trainer run: arguments, checkpoints, resume, a deterministic log
     stages         the `pretrain` and `finetune` stages; leakage: the C05 guard
     policy         the batched multi-turn policy with the KV cache; closed_loop: playing episodes
+    decoding       the policy's rows: the model's own forward, or a preallocated-cache fast path
     learnability   how predictable the action label is from what the policy sees (issue 12, §0)
     handwritten    a hand-written observation-only policy, the yardstick
     reactive_study §0's second route: imitating a demonstrator whose reason the policy can see

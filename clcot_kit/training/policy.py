@@ -17,6 +17,12 @@ are counted per row from its real tokens, so padding changes nothing a row sees
 (tests/test_policy.py checks batched answers against one-at-a-time ones). Environments whose
 episode ended leave the batch at the next step (`run_batched`).
 
+Speed (issue 12 §5; benchmarks/training_speed.py measures both paths): on an InternVL model
+with a Qwen2 decoder the policy runs its own copy of the weights (LoRA merged) through
+clcot_kit.training.decoding.CachedRows: a preallocated cache, the decoder written out, rows
+whose answer has ended left out of the decode steps. Any other model goes through its own
+forward and transformers' cache. The prompt pieces are rendered once per target and history.
+
 It reads only the observation: `rgb` and `objectgoal` (the target's id), and its own past actions.
 """
 
@@ -33,6 +39,7 @@ from clcot_kit.core import layout
 from clcot_kit.core.actions import ACTION_NAMES
 from clcot_kit.core.config_training import PolicyConfig
 from clcot_kit.hcot import prompts as pr
+from clcot_kit.training import decoding
 from clcot_kit.training.chat import chat_ids, questions, to_messages, with_history
 from clcot_kit.training.model import image_placeholder, image_size, pixel_values
 from clcot_kit.training.tokenizer import IM_END
@@ -53,13 +60,23 @@ class Decision:
 
 
 class ChainPolicy:
-    """Batched multi-turn decoding of a variant's chain (see the module docstring)."""
+    """Batched multi-turn decoding of a variant's chain (see the module docstring).
+
+    `direct`: decode through decoding.CachedRows (None: when `decoding.supports` the model),
+    with a copy of the model's weights as they are now (training the model further does not
+    change the policy); False: the model as given, through its own forward and cache."""
 
     def __init__(
         self, model, tokenizer: PreTrainedTokenizerBase, variant: str, history_actions: int,
-        cfg: PolicyConfig | None = None,
+        cfg: PolicyConfig | None = None, direct: bool | None = None,
     ):  # fmt: skip
-        self.model, self.tok, self.variant = model.eval(), tokenizer, variant
+        if direct is None:
+            direct = decoding.supports(model)
+        self.direct = direct
+        self.model = decoding.inference_copy(model) if direct else model.eval()
+        self.decoder = decoding.Decoder(self.model) if direct else None
+        self._store: list[torch.Tensor] = []  # the cache's buffers, kept from batch to batch
+        self.tok, self.variant = tokenizer, variant
         self.history, self.cfg = history_actions, cfg or PolicyConfig()
         config = model.config
         self.placeholder, self.side = image_placeholder(config), image_size(config)
@@ -70,35 +87,48 @@ class ChainPolicy:
         self.fallback = ACTION_NAMES.index(self.cfg.fallback_action)
         self.counts: Counter = Counter()
         """steps, unparsed, cut answers: what the policy has done so far."""
+        self._questions: dict[str, list[str]] = {}
         self._chunks: dict[str, list[list[int]]] = {}
+        self._firsts: dict[tuple, tuple[list[int], list[str]]] = {}
 
-    # ---- the fixed text between answers --------------------------------------------------------
-    def _messages(self, target: str, previous: list[int], turns: int) -> list[dict]:
+    # ---- the fixed text between answers (rendered once per target and history) -----------------
+    def questions(self, target: str) -> list[str]:
+        if target not in self._questions:  # load_template reads and checks a TOML file
+            self._questions[target] = questions(self.variant, target)
+        return self._questions[target]
+
+    def _conversation(self, target: str, previous: list[int], turns: int) -> list[dict]:
         """The first `turns` questions with placeholder answers, the history line written as in
         training (chat.with_history)."""
-        qs = questions(self.variant, target)[:turns]
         conversation = []
-        for q in qs:
+        for q in self.questions(target)[:turns]:
             conversation += [{"from": "human", "value": q}, {"from": "gpt", "value": DUMMY_ANSWER}]
-        conversation = with_history(conversation, previous, self.history)
-        return to_messages(conversation, self.placeholder)
+        return with_history(conversation, previous, self.history)
 
-    def _ids(self, messages: list[dict], prompt: bool) -> list[int]:
-        return chat_ids(self.tok, messages, prompt)
+    def _first(self, target: str, previous: list[int]) -> tuple[list[int], list[str]]:
+        """The first prompt's ids and the questions as the conversation shows them; cached by
+        target and the last k actions (all the history line depends on)."""
+        key = (target, tuple(previous[-self.history :]) if self.history > 0 else ())
+        if key not in self._firsts:
+            conversation = self._conversation(target, previous, len(self.questions(target)))
+            messages = to_messages(conversation[:1], self.placeholder)
+            ids = chat_ids(self.tok, messages, prompt=True)
+            self._firsts[key] = ids, [t["value"] for t in conversation[::2]]
+        return self._firsts[key]
 
     def first_prompt(self, target: str, previous: list[int]) -> list[int]:
-        return self._ids(self._messages(target, previous, 1)[:1], prompt=True)
+        return list(self._first(target, previous)[0])
 
     def chunks(self, target: str) -> list[list[int]]:
         """Per later question j: the tokens after answer j-1's end-of-turn token up to the start
         of answer j (cached per target)."""
         if target not in self._chunks:
-            n = len(questions(self.variant, target))
-            full = self._messages(target, [], n)
+            n = len(self.questions(target))
+            full = to_messages(self._conversation(target, [], n), self.placeholder)
             out = []
             for j in range(1, n):
-                answered = self._ids(full[: 2 * j], prompt=False)
-                asked = self._ids(full[: 2 * j + 1], prompt=True)
+                answered = chat_ids(self.tok, full[: 2 * j], prompt=False)
+                asked = chat_ids(self.tok, full[: 2 * j + 1], prompt=True)
                 tail = answered[len(answered) - answered[::-1].index(self.end) :]
                 out.append(tail + asked[len(answered) :])
             self._chunks[target] = out
@@ -110,44 +140,54 @@ class ChainPolicy:
         self, frames: np.ndarray, targets: list[str], histories: list[list[int]]
     ) -> list[Decision]:
         """Actions for a batch: frames (B, H, W, 3) uint8, target names, each row's past actions."""
-        state = _Batch(self, len(targets))
-        prompts = [self.first_prompt(t, h) for t, h in zip(targets, histories, strict=True)]
+        prompts = [self._first(t, h)[0] for t, h in zip(targets, histories, strict=True)]
+        n_rounds = len(self.questions(targets[0]))
+        chunks = [[self.chunks(t)[r] for t in targets] for r in range(n_rounds - 1)]
+        state = self._batch(prompts, chunks)
         logits = state.feed(prompts, pixel_values(frames, self.side))
         answers: list[list[list[int]]] = [[] for _ in targets]
-        n_rounds = len(questions(self.variant, targets[0]))
         for r in range(n_rounds):
             tokens, cut = self._answer(state, logits)
             self.counts["cut answers"] += int(cut.sum())
             for i, t in enumerate(tokens):
                 answers[i].append(t)
             if r + 1 < n_rounds:
-                logits = state.feed([self.chunks(t)[r] for t in targets], closing=cut)
+                logits = state.feed(chunks[r], closing=cut)
         return [self._decision(targets[i], histories[i], answers[i]) for i in range(len(targets))]
 
-    def _answer(self, state: _Batch, logits: torch.Tensor) -> tuple[list[list[int]], np.ndarray]:
-        """Greedy tokens of one answer per row (without the end token); which rows were cut."""
-        B = len(logits)
-        tokens: list[list[int]] = [[] for _ in range(B)]
-        done = np.zeros(B, bool)
-        for _ in range(self.cfg.max_answer_tokens):
-            nxt = logits.argmax(dim=-1).tolist()
-            for i in np.flatnonzero(~done):
-                if nxt[i] == self.end:
-                    done[i] = True
-                else:
-                    tokens[i].append(nxt[i])
-            if done.all():
-                return tokens, ~done
-            step = [[t] if not d else [] for t, d in zip(nxt, done, strict=True)]
-            logits = state.feed(step)
-        return tokens, ~done
+    def _batch(self, prompts: list[list[int]], chunks: list[list[list[int]]]) -> decoding.Rows:
+        if not self.direct:
+            return decoding.Rows(self.model, len(prompts), self.pad, self.end)
+        # the longest the lockstep rows can get: the prompt, every answer at the cap, each chunk
+        # after a closing end-of-turn token
+        longest = max(map(len, prompts)) + (len(chunks) + 1) * self.cfg.max_answer_tokens
+        longest += sum(1 + max(map(len, c)) for c in chunks)
+        return decoding.CachedRows(
+            self.model, self.decoder, len(prompts), self.pad, self.end, longest, self._store
+        )
+
+    def _answer(self, state: decoding.Rows, logits: torch.Tensor) -> tuple[list, np.ndarray]:
+        """Greedy tokens of one answer per row (without the end token); which rows were cut.
+        A row is live until it emits the end token; it has then emitted `lengths` tokens."""
+        rows, cap = len(logits), self.cfg.max_answer_tokens
+        tokens = torch.zeros((rows, cap), dtype=torch.long)
+        lengths = torch.zeros(rows, dtype=torch.long)
+        live = torch.ones(rows, dtype=torch.bool)
+        for t in range(cap):
+            nxt = logits.argmax(dim=-1)
+            live &= nxt != self.end
+            if not live.any():
+                break
+            tokens[:, t], lengths = nxt, lengths + live
+            logits = state.step(nxt, live)  # also after the last token: a cut answer is cached
+        answers = [row[:n].tolist() for row, n in zip(tokens, lengths.tolist(), strict=True)]
+        return answers, live.numpy()
 
     def _decision(self, target: str, previous: list[int], answers: list[list[int]]) -> Decision:
         texts = [self.tok.decode(a, skip_special_tokens=True).strip() for a in answers]
-        qs = self._messages(target, previous, len(texts))
+        asked = self._first(target, previous)[1]
         conversation = []
-        for j, text in enumerate(texts):
-            question = qs[2 * j]["content"].replace(self.placeholder, "<image>")
+        for question, text in zip(asked, texts, strict=True):
             conversation += [{"from": "human", "value": question}, {"from": "gpt", "value": text}]
         action = pr.parse_action(texts[-1]) if texts else None
         self.counts["steps"] += 1
@@ -156,39 +196,6 @@ class ChainPolicy:
         return Decision(
             self.fallback if action is None else action, conversation, action is not None
         )
-
-
-class _Batch:
-    """The KV cache of a batch of rows, fed in lockstep with per-row masks and positions."""
-
-    def __init__(self, policy: ChainPolicy, rows: int):
-        self.policy, self.cache = policy, None
-        self.mask = torch.zeros((rows, 0), dtype=torch.long)  # (B, T) real token = 1
-        self.pos = torch.zeros(rows, dtype=torch.long)  # real tokens so far, per row
-
-    def feed(self, chunks: list[list[int]], pixels=None, closing=None) -> torch.Tensor:
-        """Append each row's tokens (left-padded to one length); the next-token logits (B, V).
-        `closing` rows get the end-of-turn token first (their answer was cut)."""
-        if closing is not None:
-            chunks = [
-                ([self.policy.end] if c else []) + k for k, c in zip(chunks, closing, strict=True)
-            ]
-        width = max(1, max(len(c) for c in chunks))
-        ids = torch.full((len(chunks), width), self.policy.pad, dtype=torch.long)
-        new = torch.zeros((len(chunks), width), dtype=torch.long)
-        for i, c in enumerate(chunks):
-            if c:
-                ids[i, width - len(c) :] = torch.tensor(c)
-                new[i, width - len(c) :] = 1
-        positions = (self.pos[:, None] + new.cumsum(dim=1) - 1).clamp(min=0)
-        self.mask = torch.cat([self.mask, new], dim=1)
-        out = self.policy.model(input_ids=ids, attention_mask=self.mask, position_ids=positions,
-                                pixel_values=pixels, cache=self.cache, use_cache=True,
-                                logits_to_keep=1)  # fmt: skip
-        cache = getattr(out, "cache", None)  # transformers 5 names it cache; 4.x past_key_values
-        self.cache = cache if cache is not None else getattr(out, "past_key_values", None)
-        self.pos += new.sum(dim=1)
-        return out.logits[:, -1]
 
 
 def target_name(obs: dict) -> str:
