@@ -31,6 +31,8 @@ test: lint
 	$(PY) -m pytest tests -q
 	CLCOT_PRESET=tiny $(PY) -m pytest --nbval-lax notebooks/ -q
 
+# The whole fault campaign (tests/faults.py): 100 kill points, the training stages' included, each
+# run a fresh `python -m clcot_kit`; `make test` runs 22 (tests/test_faults.py says which).
 faults: $(STAMP)
 	$(PY) tests/faults.py --points 100
 
@@ -44,6 +46,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/training_speed.py
 	$(PY) benchmarks/learnability.py
 	$(PY) benchmarks/handwritten.py
+	$(PY) benchmarks/reactive_teacher.py
 	$(PY) benchmarks/policy_closed_loop.py
 
 lab: $(STAMP)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 
 from clcot_kit.__main__ import main
 
@@ -16,10 +17,11 @@ def _digest(folder):
     }
 
 
-def test_reproduce_runs_and_is_deterministic(tmp_path, capsys):
+def test_reproduce_runs_and_is_deterministic(tiny_reference, tmp_path, capsys):
+    """Tiny reproduced twice, byte for byte: the session's `tiny_reference` (conftest.py; a fresh
+    `python -m clcot_kit` process) and `main` here, in a process other tests have used."""
     assert main(["reproduce", "--preset", "tiny", "--out", str(tmp_path / "a")]) == 0
-    assert main(["reproduce", "--preset", "tiny", "--out", str(tmp_path / "b")]) == 0
-    a, b = _digest(tmp_path / "a" / "tiny"), _digest(tmp_path / "b" / "tiny")
+    a, b = _digest(tmp_path / "a" / "tiny"), _digest(tiny_reference.root / "tiny")
     assert a == b and "episodes/val.jsonl" in a and "sim/random_agent.md" in a
     assert "demos/raw/train.jsonl" in a and "demos/clean/table_one.md" in a
     for variant in ("pure_text", "standard_cot", "hcot"):
@@ -66,9 +68,16 @@ def test_annotate_without_cleaned_demos_says_what_to_run(tmp_path, capsys):
     assert f"python -m clcot_kit demos --preset tiny --out {tmp_path}" in capsys.readouterr().err
 
 
-def test_demo_and_annotation_stages_alone(tmp_path, capsys):
+def test_demo_and_annotation_stages_alone(tiny_interrupted_demos, tiny_reference, tmp_path, capsys):
+    """`demos` alone finishes a collection a Ctrl-C stopped (the session's, conftest.py: `demos`
+    on an empty folder; finishing it costs less than collecting again) to the bytes of an
+    uninterrupted run, then the later stages alone."""
+    shutil.copytree(tiny_interrupted_demos, tmp_path / "tiny")
     out = ["--preset", "tiny", "--out", str(tmp_path)]
     assert main(["demos", *out]) == 0
+    assert "demos: resuming (" in capsys.readouterr().out
+    raw = _digest(tmp_path / "tiny" / "demos" / "raw")
+    assert raw == _digest(tiny_reference.root / "tiny" / "demos" / "raw")
     assert main(["clean", *out]) == 0
     table = (tmp_path / "tiny" / "demos" / "clean" / "table_one.md").read_text()
     assert "HD-35k-C16" in table and "70,176" in table  # ours beside the paper's

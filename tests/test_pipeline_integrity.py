@@ -3,8 +3,9 @@ data never passes a stage (the stage runner itself: tests/test_stage.py).
 
 Each finding test replays what went wrong before clcot_kit.core.stage existed: stale frames after
 a data/ edit, duplicated demos, clean on an unfinished collection, half-written stages, corrupted
-frames. One tiny run is built per module (`runs`), interrupted once on the way so that its
-half-collected state is kept too; a test that damages a run works on a copy. The new modules
+frames. The complete tiny run and a `demos` run interrupted on the way are the session's
+(conftest.py `tiny_reference`, `tiny_interrupted_demos`, shared with test_faults and
+test_pipeline); a test that damages a run works on a copy. The new modules
 (lock, stage) are imported inside the tests that use them, so that this file also runs against
 the code before issue 10, where every finding test fails on its own assertion.
 
@@ -27,13 +28,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pytest
+from conftest import INTERRUPTED_VAL
 
 import clcot_kit
 from clcot_kit import pipeline
 from clcot_kit.core.config import get_preset
 from clcot_kit.demos import files as demo_files
-from clcot_kit.demos.collect import raw_tasks
-from clcot_kit.demos.files import DemoSet, DemoWriter
+from clcot_kit.demos.files import DemoSet
 from clcot_kit.hcot.prompts import variant_names
 
 CODE = Path(clcot_kit.__file__).resolve().parents[1]
@@ -42,37 +43,22 @@ TINY = get_preset("tiny")
 FOLDERS = {"houses": "houses", "episodes": "episodes", "random-agent": "sim",
            "demos": "demos/raw", "clean": "demos/clean", "annotate": "qa",
            "pretrain": "models/base", "finetune": "models/hcot-hd70k-confidence-h4"}  # fmt: skip
-VAL_DONE = 6
+VAL_DONE = INTERRUPTED_VAL
 """Human val demos collected when the `interrupted` run was stopped (tiny has 10)."""
 
 
 @dataclass
 class Runs:
     base: Path
-    """The run folder (<root>/tiny) of a complete `reproduce`."""
+    """The run folder (<root>/tiny) of a complete `reproduce`: the session's, never changed."""
     interrupted: Path
-    """The same run stopped in `demos` after train, oracle train and VAL_DONE val demos."""
+    """A `demos` run on an empty folder, stopped after train, oracle train and VAL_DONE val
+    demos: the session's, never changed."""
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory) -> Runs:
-    run = tmp_path_factory.mktemp("base") / "tiny"
-    human, oracle = raw_tasks(TINY, "train")
-    stop_at, appended, append = len(human) + len(oracle) + VAL_DONE, [], DemoWriter.append
-
-    def interrupting_append(writer, demo):
-        if len(appended) == stop_at:
-            raise KeyboardInterrupt  # a Ctrl-C between two demos
-        append(writer, demo)
-        appended.append(demo.demo_id)
-
-    with pytest.MonkeyPatch.context() as patch, pytest.raises(KeyboardInterrupt):
-        patch.setattr(DemoWriter, "append", interrupting_append)
-        pipeline.build_demos(TINY, run)
-    interrupted = tmp_path_factory.mktemp("interrupted") / "tiny"
-    shutil.copytree(run, interrupted)
-    pipeline.reproduce(TINY, run)  # resumes the collection, then the rest
-    return Runs(run, interrupted)
+def runs(tiny_reference, tiny_interrupted_demos) -> Runs:
+    return Runs(tiny_reference.root / "tiny", tiny_interrupted_demos)
 
 
 def copy_run(run: Path, tmp_path: Path) -> Path:
