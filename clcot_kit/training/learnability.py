@@ -204,6 +204,13 @@ def table_from_samples(
         rows["sc"].append(s.provenance["scene"])
         rows["d"].append(demo_id)
         rows["st"].append(step)
+    return assemble(frames, rows, [[ids[w] for w in ws] for ws in words], vocab)
+
+
+def assemble(frames: np.ndarray, rows: dict[str, list], chain: list[list[int]],
+             vocab: list[str]) -> StudyTable:  # fmt: skip
+    """A table from per-row lists: `fi` frame rows (`frame_history`), `pa` previous actions
+    (`history`), `t` target ids, `y` labels, `sc` scenes, `d` episode or demo ids, `st` steps."""
     i64 = np.int64
     return StudyTable(
         frames=frames,
@@ -214,7 +221,7 @@ def table_from_samples(
         scenes=np.array(rows["sc"], dtype=object),
         demo_ids=np.array(rows["d"], dtype=object),
         steps=np.array(rows["st"], i64),
-        chain=[[ids[w] for w in ws] for ws in words],
+        chain=chain,
         vocab=vocab,
     )
 

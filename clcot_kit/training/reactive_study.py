@@ -30,8 +30,8 @@ from clcot_kit.sim.agents import outcome_records
 from clcot_kit.sim.env import ObjectNavEnv
 from clcot_kit.training.learnability import (
     DEFAULT_SIZE,
-    K_MAX,
     StudyTable,
+    assemble,
     downsample,
     frame_history,
     history,
@@ -82,16 +82,4 @@ def teacher_table(
             rows["d"].append(episode.episode_id)
             rows["st"].append(step)
         offset += len(acts)
-    n, i64 = len(rows["y"]), np.int64
-    return StudyTable(
-        frames=stacked,
-        frame_index=np.array(rows["fi"], i64).reshape(n, K_MAX + 1),
-        prev_actions=np.array(rows["pa"], i64).reshape(n, K_MAX),
-        targets=np.array(rows["t"], i64),
-        labels=np.array(rows["y"], i64),
-        scenes=np.array(rows["sc"], dtype=object),
-        demo_ids=np.array(rows["d"], dtype=object),
-        steps=np.array(rows["st"], i64),
-        chain=[[] for _ in range(n)],
-        vocab=[],
-    )
+    return assemble(stacked, rows, [[] for _ in rows["y"]], [])
