@@ -8,7 +8,10 @@ clcot_kit.training.closed_loop) and the human-like searcher on the same validati
 val demonstrations' valid starts, the first `--per-scene` of each novel scene), and prints SR / SPL
 with 95% bootstrap intervals, the ratio of the policy's SR to the searcher's (the goal: >= 0.5;
 the paper's 58.5 / 93.7 = 0.62), how often an action answer could not be parsed, and the
-policy's env-steps/s. Fine-tune the models first, e.g.
+policy's env-steps/s. Beside each SR, what the policy did against the truth it never sees
+(clcot_kit.training.behaviour): how often its target was in view and a stop would have won,
+whether its first perception answer named the target, its action shares, its stops and its
+blocked forward moves. Fine-tune the models first, e.g.
 
     python -m clcot_kit finetune --preset small --weighting uniform
 """
@@ -24,13 +27,33 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
+from clcot_kit.core.actions import ACTION_NAMES  # noqa: E402
 from clcot_kit.demos import prior_study as ps  # noqa: E402
+from clcot_kit.training.behaviour import behaviour  # noqa: E402
 from clcot_kit.training.closed_loop import evaluate_policy, policy_from_folder  # noqa: E402
 
 
 def fmt(summary, key: str) -> str:
     m = summary.metrics[key]
     return f"{100 * m.mean:.1f} [{100 * m.low:.1f}, {100 * m.high:.1f}]"
+
+
+def behaviour_rows(name: str, b: dict[str, float]) -> list[tuple[str, str]]:
+    """The behaviour report in four rows (shares as fractions)."""
+    shares = " / ".join(f"{b[f'action share: {a}']:.3f}" for a in ACTION_NAMES)
+    return [
+        (f"{name}: episodes with the target in view; with a winning stop at some step",
+         f"{b['episodes with the target ever in view']:.2f}; "
+         f"{b['episodes where a stop would have won at some step']:.2f}"),
+        (f"{name}: action shares {' / '.join(ACTION_NAMES)}", shares),
+        (f"{name}: P1 names the target, in view (recall); out of view (false alarm)",
+         f"{b['P1 names the target: when in view (recall)']:.2f}; "
+         f"{b['P1 names the target: when not in view (false alarm)']:.2f}"),
+        (f"{name}: stop where it wins; stop elsewhere; forward moves blocked",
+         f"{b['stop chosen where it would have won']:.2f}; "
+         f"{b['stop chosen elsewhere (a wrong stop)']:.3f}; "
+         f"{b['move_forward that did not move (blocked)']:.2f}"),
+    ]  # fmt: skip
 
 
 def main() -> None:
@@ -51,7 +74,8 @@ def main() -> None:
         if not (folder / "training.json").is_file():
             continue
         policy = policy_from_folder(preset, folder, out)
-        result = evaluate_policy(preset, policy, episodes, batch_size=args.batch, keep_chains=0)
+        result = evaluate_policy(preset, policy, episodes, batch_size=args.batch,
+                                 keep_chains=len(episodes))  # fmt: skip
         s, counts = result["summary"], result["counts"]
         ratio = s.metrics["success"].mean / max(base.metrics["success"].mean, 1e-9)
         unparsed = counts.get("unparsed", 0) / max(1, counts.get("steps", 1))
@@ -59,6 +83,8 @@ def main() -> None:
         rows.append((f"{folder.name}: SR / searcher SR", f"{ratio:.2f}"))
         rows.append((f"{folder.name}: unparsed actions; env-steps/s",
                      f"{unparsed:.3f}; {result['env_steps_per_second']:.0f}"))  # fmt: skip
+        rows += behaviour_rows(folder.name, behaviour(preset, result["trajectories"],
+                                                      result["chains"]))  # fmt: skip
     stamp = machine_stamp("one thread, small preset")
     publish("policy_closed_loop", "The fine-tuned policy in closed loop", stamp, rows,
             not args.no_record)  # fmt: skip

@@ -48,13 +48,15 @@ def cell(m) -> str:
     return f"{100 * m.mean:.1f} [{100 * m.low:.1f}, {100 * m.high:.1f}]"
 
 
-def outcome_rows(name: str, records: list[dict], searcher_sr: float | None, seed: int) -> list:
-    s = summarize(records, ("success", "spl"), seed=seed).metrics
+def outcome_rows(name: str, records: list[dict], searcher_sr: float | None, preset) -> list:
+    """SR / SPL, the ratio to the searcher's SR, and how many episodes a stop ended (an episode
+    that reached the task's step limit was not stopped)."""
+    s = summarize(records, ("success", "spl"), seed=preset.seed).metrics
     rows = [(f"{name}: SR / SPL (%) [95%]", f"{cell(s['success'])} / {cell(s['spl'])}")]
     if searcher_sr is not None:
         rows.append((f"{name}: SR / searcher SR", f"{s['success'].mean / searcher_sr:.2f}"))
-    stopped = np.mean([r["steps"] < 500 and r["success"] for r in records])
-    rows.append((f"{name}: successes, mean steps", f"{100 * stopped:.1f}%, "
+    stopped = np.mean([r["steps"] < preset.task.max_steps for r in records])
+    rows.append((f"{name}: episodes ended by a stop, mean steps", f"{100 * stopped:.1f}%, "
                  f"{np.mean([r['steps'] for r in records]):.0f}"))  # fmt: skip
     return rows
 
@@ -88,9 +90,9 @@ def main() -> None:
     rows = [("episodes: train (houses) / val (novel houses)",
              f"{len(train_eps)} ({len({e.scene_id for e in train_eps})}) / {len(val_eps)} "
              f"({len({e.scene_id for e in val_eps})})")]  # fmt: skip
-    rows += outcome_rows("human-like searcher", searcher, None, preset.seed)
+    rows += outcome_rows("human-like searcher", searcher, None, preset)
     _, _, teacher_val = rs.play(preset, val_eps, "val")
-    rows += outcome_rows("reactive demonstrator", teacher_val, base_sr, preset.seed)
+    rows += outcome_rows("reactive demonstrator", teacher_val, base_sr, preset)
     frames, actions, teacher_train = rs.play(preset, train_eps, "train")
     train_sr = np.mean([r["success"] for r in teacher_train])
     table = rs.teacher_table(train_eps, frames, actions)
@@ -117,7 +119,7 @@ def main() -> None:
     for inputs, train_cfg, name in runs:
         model, new = offline_rows(table, train, held, inputs, train_cfg, majority, name)
         records = lm.closed_loop(preset, lm.ClassifierPolicy(model, name), val_eps)
-        rows += new + outcome_rows(f"closed loop {name}", records, base_sr, preset.seed)
+        rows += new + outcome_rows(f"closed loop {name}", records, base_sr, preset)
         print(*rows[-5:], sep="\n", flush=True)
     rows.append(("wall time, s", f"{time.perf_counter() - start:.0f}"))
     stamp = machine_stamp(

@@ -13,8 +13,13 @@
    model when runs/small has it (else the base model, whose answers run to the token cap:
    slower). Each beside the same policy through the model's own forward (`direct=False`, the
    path before issue 12 §5) in this run, and the matmul bound: the act's matmul FLOPs at the
-   measured GFLOP/s (attention reads the KV cache from memory: no FLOP bound shows that).
-4. **Peak RSS** of this process (goal: under 2 GB for tiny and small).
+   measured GFLOP/s. Attention reads the KV cache from memory, which no FLOP bound shows: the
+   keys and values the act's attention read (`cache slots read`, counted by the policy) at the
+   read bandwidth measured in this run (summing a 256 MB tensor) give a second bound, and the
+   two added are what one thread could at best do if nothing else cost time.
+4. **Two threads**: the matmul and read bounds and batch 64 again with torch on both cores
+   (the §5 goal is "on 2 cores").
+5. **Peak RSS** of this process (goal: under 2 GB for tiny and small).
 """
 
 from __future__ import annotations
@@ -95,12 +100,16 @@ def training_rows(preset, out: Path, steps: int, bound: float) -> list[tuple[str
     ]
 
 
-def policy_rows(preset, out: Path, batches: tuple[int, ...], bound: float) -> list[tuple[str, str]]:
+def policy_rows(
+    preset, out: Path, batches: tuple[int, ...], bounds: tuple[float, float]
+) -> tuple[list[tuple[str, str]], dict[int, float]]:
     """The policy (its fast path, training.decoding.CachedRows) against the same policy through
     the model's own forward and transformers' cache (`direct=False`, the path before issue 12
     §5: LoRA unmerged, every row at every step), on the same frames in this run; and against
-    the matmul bound: the act's matmul FLOPs (counted by torch's profiler) at `bound` GFLOP/s."""
+    the matmul bound: the act's matmul FLOPs (counted by torch's profiler) at `bounds`' GFLOP/s,
+    and the read bound (`bound_rows`). Also returns env-steps/s per batch size."""
     ours, before, which = _policies(preset, out)
+    bound, rates = bounds[0], {}
     rows = [("policy model", which), ("policy fast path (decoding.CachedRows)", str(ours.direct))]
     rng, same, total = np.random.default_rng(0), 0, 0
     for b in (1, *batches):
@@ -115,15 +124,16 @@ def policy_rows(preset, out: Path, batches: tuple[int, ...], bound: float) -> li
         else:
             label, value = f"batch {b}: env-steps/s", f"{b / fast:.1f} vs {b / slow:.1f}"
         rows.append((f"{label}, ours vs the model's own forward", f"{value} ({slow / fast:.1f}x)"))
-        flops = _matmul_flops(ours, args) / b
+        flops, rates[b] = _matmul_flops(ours, args) / b, b / fast
         at_bound = bound * 1e9 / flops
         rows.append((f"batch {b}: matmul MFLOP per env-step; env-steps/s at the matmul bound "
                      "(ours' fraction of it)",
                      f"{flops / 1e6:.0f}; {at_bound:.0f} ({b / fast / at_bound:.2f})"))  # fmt: skip
+        rows += bound_rows(f"batch {b}", ours, args, b / fast, flops, bounds)
     rows.append(("decisions equal, ours and the model's own forward", f"{same}/{total}"))
     cut = ours.counts["cut answers"] / max(1, ours.counts["steps"])
     rows.append(("answers cut at the token cap, per step", f"{cut:.2f}"))
-    return rows
+    return rows, rates
 
 
 def _policies(preset, out: Path) -> tuple[ChainPolicy, ChainPolicy, str]:
@@ -165,6 +175,59 @@ def _matmul_flops(policy: ChainPolicy, args: tuple) -> float:
     return float(sum(e.flops for e in prof.key_averages() if e.key in MATMULS))
 
 
+def read_gbps(megabytes: int = 256, repeats: int = 10) -> float:
+    """GB/s of reading a float32 tensor far larger than the caches (its sum)."""
+    x = torch.ones(megabytes * 2**20 // 4)
+    x.sum()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        x.sum()
+    return x.numel() * 4 * repeats / (time.perf_counter() - start) / 1e9
+
+
+def cache_bytes(policy: ChainPolicy, slots: float) -> float:
+    """Bytes of keys and values attention reads for `slots` cache slots (every layer, float32)."""
+    text = policy.model.config.text_config
+    head = getattr(text, "head_dim", None) or text.hidden_size // text.num_attention_heads
+    return slots * text.num_hidden_layers * 2 * text.num_key_value_heads * head * 4
+
+
+def bound_rows(
+    label: str, policy: ChainPolicy, args: tuple, rate: float, flops: float, bounds: tuple
+) -> list[tuple[str, str]]:
+    """The read bound and both bounds added, for one act of `args` at `rate` env-steps/s."""
+    b, (gflops, gbps) = len(args[0]), bounds
+    before = policy.counts["cache slots read"]
+    policy.act(*args)
+    read = cache_bytes(policy, (policy.counts["cache slots read"] - before) / b)
+    at_read = gbps * 1e9 / read
+    at_both = 1 / (flops / (gflops * 1e9) + read / (gbps * 1e9))
+    return [(f"{label}: cache MB read per env-step; env-steps/s at the read bound; at the matmul "
+             "and read bounds added (ours' fraction of it)",
+             f"{read / 1e6:.1f}; {at_read:.0f}; {at_both:.0f} ({rate / at_both:.2f})")]  # fmt: skip
+
+
+def two_thread_rows(preset, out: Path, one_thread_rate: float) -> list[tuple[str, str]]:
+    """Batch 64 with torch on two threads, beside its two-thread bounds."""
+    torch.set_num_threads(2)
+    try:
+        gflops, gbps = matmul_gflops(), read_gbps()
+        ours, _, _ = _policies(preset, out)
+        rng = np.random.default_rng(0)
+        frames = rng.integers(0, 255, (64, preset.camera.height, preset.camera.width, 3), np.uint8)
+        args = frames, ["sofa"] * 64, [[1, 2]] * 64
+        seconds, _ = _seconds(ours, args, 3)
+        flops = _matmul_flops(ours, args) / 64
+        rows = [("two threads: matmul GFLOP/s; read GB/s", f"{gflops:.1f}; {gbps:.1f}"),
+                ("two threads, batch 64: env-steps/s (one thread's)",
+                 f"{64 / seconds:.1f} ({one_thread_rate:.1f})")]  # fmt: skip
+        return rows + bound_rows(
+            "two threads, batch 64", ours, args, 64 / seconds, flops, (gflops, gbps)
+        )
+    finally:
+        torch.set_num_threads(1)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--no-record", action="store_true", help="print only")
@@ -173,11 +236,13 @@ def main() -> None:
     torch.set_num_threads(1)
     preset = ck.get_preset("small")
     out = ck.pipeline.run_dir(preset)
-    bound = matmul_gflops()
-    rows = [("matmul bound, float32 1024^2, one thread: GFLOP/s", f"{bound:.1f}")]
+    bound, gbps = matmul_gflops(), read_gbps()
+    rows = [("matmul bound, float32 1024^2, one thread: GFLOP/s", f"{bound:.1f}"),
+            ("read bandwidth, 256 MB float32 sum, one thread: GB/s", f"{gbps:.1f}")]  # fmt: skip
     rows += training_rows(preset, out, args.steps, bound)
     if (out / "models" / "base" / "config.json").is_file():
-        rows += policy_rows(preset, out, (16, 64, 128), bound)
+        policy, rates = policy_rows(preset, out, (16, 64, 128), (bound, gbps))
+        rows += policy + two_thread_rows(preset, out, rates[64])
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     rows.append(("peak RSS of this process", f"{peak:.0f} MB"))
     stamp = machine_stamp("one thread, small preset")

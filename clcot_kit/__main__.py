@@ -14,7 +14,11 @@ Stages of this release:
   finetune     stage 1: a LoRA adapter on one QA dataset (--variant, --dataset, --weighting,
                --history), in
                models/<variant>-<dataset>-<weighting>-h<k>/
-  reproduce    all of the above, in order (what `make reproduce` runs)
+  reactive-finetune
+               issue 12's second route: an adapter trained on the reactive demonstrator's
+               chains (--variant, --weighting, --history), in
+               models/<variant>-reactive-<weighting>-h<k>/
+  reproduce    every stage above but reactive-finetune, in order (what `make reproduce` runs)
 
 Each stage writes one folder with a manifest (what it read, what it wrote, checksums), holds the
 run folder's lock, and swaps its output in whole when complete; a stage whose manifest is current
@@ -47,6 +51,7 @@ STAGES = {
     "export": pipeline.export,
     "pretrain": pipeline.pretrain,
     "finetune": pipeline.finetune,
+    "reactive-finetune": pipeline.reactive_finetune,
     "reproduce": pipeline.reproduce,
 }
 
@@ -147,6 +152,9 @@ def run_stage(args: argparse.Namespace, preset: Preset, out: Path) -> dict:
         options = {"variant": args.variant, "dataset": args.dataset, "weighting": args.weighting,
                    "history": args.history}  # fmt: skip
         return pipeline.finetune(preset, out, **options, force=args.force)
+    if args.stage == "reactive-finetune":
+        options = {"variant": args.variant, "weighting": args.weighting, "history": args.history}
+        return pipeline.reactive_finetune(preset, out, **options, force=args.force)
     return STAGES[args.stage](preset, out, force=args.force)
 
 

@@ -146,6 +146,17 @@ def finetune(
     return training.finetune(preset, out, variant, dataset, weighting, history, force=force)
 
 
+def reactive_finetune(
+    preset: Preset, out: Path, variant: str | None = None, weighting: str | None = None,
+    history: int | None = None, force: bool = False,
+) -> dict:  # fmt: skip
+    """Issue 12 §0's second route: an adapter trained on the reactive demonstrator's chains
+    (clcot_kit.training.reactive_vlm; not part of `reproduce`)."""
+    from clcot_kit.training import reactive_vlm
+
+    return reactive_vlm.reactive_finetune(preset, out, variant, weighting, history, force=force)
+
+
 def reproduce(preset: Preset, out: Path, force: bool = False) -> dict:
     """Every stage of this release, in order; a stage whose manifest is current is skipped."""
     with hold_run(out, "reproduce"):  # one lock for the whole run: no stage of another between

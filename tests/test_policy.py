@@ -135,12 +135,14 @@ def test_the_fast_path_gives_the_logits_of_the_models_own_forward(tok):
     frames = np.random.default_rng(3).integers(0, 255, (4, 64, 64, 3), dtype=np.uint8)
     fed = [(p.feed(prompts, pixel_values(frames, 64))) for p in (fast, slow)]
     torch.testing.assert_close(*fed)
+    assert fast.slots_read == 4 * fast.length  # the prefill: every row reads every slot
     live = torch.ones(4, dtype=torch.bool)
     for step in range(8):
         live[[0, 2, 3]] = step < 3  # then one live row of four: the fast path narrows
-        tokens = fed[0].argmax(dim=-1)
+        tokens, before = fed[0].argmax(dim=-1), fast.slots_read
         fed = [p.step(tokens, live) for p in (fast, slow)]
         torch.testing.assert_close(fed[0][live], fed[1][live])
+        assert fast.slots_read - before == (4 if step < 3 else 1) * fast.length
     assert fast.rows is not None and len(fast.rows) == 1
     cut = np.array([False, True, False, False])
     chunks = [policy.chunks(t)[0] for t in targets]

@@ -110,6 +110,13 @@ STAGES: dict[str, StageSpec] = {s.name: s for s in (
     StageSpec("finetune", "models/{variant}-{dataset}-{weighting}-h{history}",
               ("annotate", "clean"), ("vlm", "finetune", "confidence"), ("prompts/*.toml",),
               "the model was fine-tuned", resumable=True),
+    # issue 12 §0's second route: the reactive demonstrator's own demonstrations, annotated by the
+    # same annotator, train an adapter on the same base (the reactive config is in the options)
+    StageSpec("reactive-finetune", "models/{variant}-reactive-{weighting}-h{history}",
+              ("pretrain",),
+              (*SIM, "demos", "detector", "knowledge", "planner", "confidence", "annotate",
+               "vlm", "finetune"), ANNOTATE_DATA,
+              "the model was fine-tuned on the reactive demonstrator's chains"),
 )}  # fmt: skip
 """Every stage, in pipeline order."""
 

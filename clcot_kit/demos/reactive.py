@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -79,6 +79,10 @@ class ReactiveDemonstrator:
 
     def __init__(self, config: ReactiveConfig | None = None) -> None:
         self.cfg = config or ReactiveConfig()
+
+    def config_dict(self) -> dict:
+        """Its settings, as a demonstration records them (`demos.rollout.run_demo`)."""
+        return asdict(self.cfg)
 
     def reset(self, episode: EpisodeRecord, env) -> None:
         """Start an episode: the env is kept for its instance map and camera geometry."""

@@ -3,11 +3,16 @@
 A policy here is anything with `act(obs, info) -> int` and `reset(episode)`. Later stages add the
 demonstrators and the fine-tuned VLM behind the same two methods, so `run_episodes` evaluates them
 all the same way.
+
+A model that acts for many environments in one call (a classifier, the VLM's batched chain)
+runs through `run_lockstep` instead, behind a slot interface: `start(n)` before the first
+episode, `reset_slot(slot, index)` when slot `slot` starts episode `index`, and
+`act_slots(observations, slots) -> actions` for the slots still playing.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,3 +75,43 @@ def run_episodes(
 def outcome_records(trajectories: Iterable[Trajectory]) -> list[dict]:
     """Per-episode metric dicts, the input of `metrics.summarize`."""
     return [dict(t.outcome, object_category=t.episode.object_category) for t in trajectories]
+
+
+def run_lockstep(
+    make_env: Callable[[], ObjectNavEnv], policy, episodes: Sequence[EpisodeRecord], n_envs: int,
+    progress: bool = True, desc: str = "policy",
+) -> list[Trajectory]:  # fmt: skip
+    """Play `episodes` with up to `n_envs` environments (`make_env()` makes one) stepped in
+    lockstep: one `policy.act_slots` call per step for every slot still playing (see the module
+    docstring). A slot whose episode ended takes the next one at once. Trajectories in episode
+    order; each episode's actions are those one env at a time would give, as long as the policy
+    acts on each slot alone (a batched model call can differ by float rounding)."""
+    episodes = list(episodes)
+    envs = [make_env() for _ in range(min(n_envs, len(episodes)))]
+    policy.start(len(envs))
+    queue = iter(enumerate(episodes))
+    trajectories: list[Trajectory | None] = [None] * len(episodes)
+    playing: dict[int, tuple[int, dict]] = {}  # slot -> (episode index, its observation)
+
+    def next_episode(slot: int) -> None:
+        index, episode = next(queue, (None, None))
+        if episode is not None:
+            obs, _ = envs[slot].reset(options={"episode": episode})
+            policy.reset_slot(slot, index)
+            playing[slot] = (index, obs)
+
+    for slot in range(len(envs)):
+        next_episode(slot)
+    with tqdm(total=len(episodes), desc=desc, disable=not progress) as bar:
+        while playing:
+            slots = sorted(playing)
+            chosen = policy.act_slots([playing[s][1] for s in slots], slots)
+            for slot, action in zip(slots, chosen, strict=True):
+                obs, _, terminated, truncated, _ = envs[slot].step(action)
+                if terminated or truncated:
+                    trajectories[playing.pop(slot)[0]] = envs[slot].unwrapped.trajectory
+                    bar.update(1)
+                    next_episode(slot)
+                else:
+                    playing[slot] = (playing[slot][0], obs)
+    return trajectories

@@ -13,6 +13,8 @@
     learnability   how predictable the action label is from what the policy sees (issue 12, §0)
     handwritten    a hand-written observation-only policy, the yardstick
     reactive_study §0's second route: imitating a demonstrator whose reason the policy can see
+    reactive_vlm   the same route with the VLM: the `reactive-finetune` stage
+    behaviour      a closed-loop run against the truth the policy never sees
 
 Importing a module here loads torch (the package itself does not).
 """

@@ -179,6 +179,9 @@ class CachedRows(Rows):
         super().__init__(model, rows, pad, end)
         self.decoder, self.store = decoder, [] if store is None else store
         self.capacity, self.length, self.synced = capacity, 0, 0
+        self.slots_read = 0
+        """Cache slots attention has read so far, per layer: working rows x length, summed over
+        forwards (times layers x keys and values x hidden: the bytes a decode step must move)."""
         self.mask = torch.zeros((rows, capacity), dtype=torch.bool)
         self.keys: list[torch.Tensor] = []  # per layer (B, heads, capacity, head dim)
         self.values: list[torch.Tensor] = []
@@ -226,6 +229,7 @@ class CachedRows(Rows):
         pos = self.pos if self.rows is None else self.pos[self.rows]
         positions = (pos[:, None] + new.cumsum(dim=1) - 1).clamp(min=0)
         start, self.length = self.length, self.length + ids.shape[1]
+        self.slots_read += ids.shape[0] * self.length
         self.work[0][:, start : self.length] = new
         mask = self._attention(start)
         if pixels is None:

@@ -33,7 +33,7 @@ from clcot_kit.core.actions import MOVE_FORWARD, N_ACTIONS, STOP
 from clcot_kit.core.config import Preset
 from clcot_kit.core.io import write_atomic
 from clcot_kit.core.records import EpisodeRecord
-from clcot_kit.sim.agents import outcome_records
+from clcot_kit.sim.agents import outcome_records, run_lockstep
 from clcot_kit.sim.env import ObjectNavEnv
 from clcot_kit.training.learnability import NONE, LookupBaseline, StudyTable, downsample
 
@@ -255,9 +255,9 @@ class SlotPolicy:
     """A policy with one history per *slot*, so one model call can act for many envs at once.
 
     `reset(episode)` / `act(obs, info)` are the one-env interface of `sim.agents.run_episodes`
-    (slot 0); `closed_loop` runs many envs in lockstep through `start(n)`, `reset_slot(i)` and
-    `act_slots(observations, slots)`. Subclasses say what a fresh history is (`fresh`) and how to
-    act (`act_slots`); none of them reads `info`."""
+    (slot 0); `closed_loop` runs many envs in lockstep (`sim.agents.run_lockstep`) through
+    `start(n)`, `reset_slot(i, index)` and `act_slots(observations, slots)`. Subclasses say what
+    a fresh history is (`fresh`) and how to act (`act_slots`); none of them reads `info`."""
 
     name = "policy"
 
@@ -267,7 +267,7 @@ class SlotPolicy:
     def start(self, n: int) -> None:
         self.slots = [self.fresh() for _ in range(n)]
 
-    def reset_slot(self, i: int) -> None:
+    def reset_slot(self, i: int, index: int = 0) -> None:
         self.slots[i] = self.fresh()
 
     def reset(self, episode: EpisodeRecord) -> None:
@@ -351,35 +351,13 @@ class LookupPolicy(SlotPolicy):
 def closed_loop(
     preset: Preset, policy: SlotPolicy, episodes: list[EpisodeRecord], n_envs: int = 32
 ) -> list[dict]:
-    """Run a policy on the episodes under the task's step limit, `n_envs` envs in lockstep (one
-    model call per step for all of them; one call per env per step was 3-6x slower on `small`):
-    per-episode outcome records in episode order, the input of `metrics.summarize`. Each
-    episode's actions are those `run_episodes` would give (up to float rounding in a batched
-    model call)."""
+    """Run a policy on the episodes under the task's step limit, `n_envs` envs in lockstep
+    (`sim.agents.run_lockstep`: one model call per step for all of them; one call per env per
+    step was 3-6x slower on `small`): per-episode outcome records in episode order, the input
+    of `metrics.summarize`."""
     with _OneThread():
-        envs = [ObjectNavEnv(preset, split="val") for _ in range(min(n_envs, len(episodes)))]
-        policy.start(len(envs))
-        queue, records = iter(enumerate(episodes)), [None] * len(episodes)
-        active: dict[int, tuple[int, dict]] = {}
-        for slot in range(len(envs)):
-            _next_episode(envs, policy, queue, active, slot)
-        while active:
-            slots = sorted(active)
-            chosen = policy.act_slots([active[s][1] for s in slots], slots)
-            for slot, action in zip(slots, chosen, strict=True):
-                obs, _, terminated, truncated, _ = envs[slot].step(action)
-                if terminated or truncated:
-                    records[active.pop(slot)[0]] = outcome_records([envs[slot].trajectory])[0]
-                    _next_episode(envs, policy, queue, active, slot)
-                else:
-                    active[slot] = (active[slot][0], obs)
-    return records
-
-
-def _next_episode(envs, policy: SlotPolicy, queue, active: dict, slot: int) -> None:
-    """Start the next queued episode in `slot` (nothing when the queue is empty)."""
-    index, episode = next(queue, (None, None))
-    if episode is not None:
-        obs, _ = envs[slot].reset(options={"episode": episode})
-        policy.reset_slot(slot)
-        active[slot] = (index, obs)
+        trajectories = run_lockstep(
+            lambda: ObjectNavEnv(preset, split="val"), policy, episodes, n_envs,
+            progress=False, desc=policy.name,
+        )  # fmt: skip
+    return outcome_records(trajectories)

@@ -1,4 +1,5 @@
-"""Pictures of training for notebook 05: loss curves from the stages' log.json files."""
+"""Pictures of training for notebook 05: loss curves from the stages' log.json files, and a
+policy's closed-loop behaviour."""
 
 from __future__ import annotations
 
@@ -36,5 +37,31 @@ def plot_curves(logs: dict[str, list[dict]], keys: tuple[str, ...] = tuple(CURVE
         ax.set_xlabel("optimizer step")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_behaviour(reports: dict[str, dict[str, float]]) -> Figure:
+    """Closed-loop behaviour (training.behaviour) of each policy (`reports`: label -> report):
+    its action shares, and what it did against the truth, side by side."""
+    fig = Figure(figsize=(11, 3.6))
+    left, right = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.6]})
+    width = 0.8 / max(1, len(reports))
+    for i, (label, report) in enumerate(reports.items()):
+        shares = {k.split(": ")[1]: v for k, v in report.items() if k.startswith("action share")}
+        rest = {k: v for k, v in report.items() if not k.startswith("action share")}
+        left.bar([j + i * width for j in range(len(shares))], list(shares.values()), width,
+                 label=label)  # fmt: skip
+        right.barh([j + i * width for j in range(len(rest))], list(rest.values()), width)
+    left.set_xticks([j + 0.4 - width / 2 for j in range(len(shares))], list(shares), rotation=30,
+                    fontsize=8)  # fmt: skip
+    left.set_title("action shares in closed loop", fontsize=9)
+    left.legend(fontsize=8)
+    right.set_yticks([j + 0.4 - width / 2 for j in range(len(rest))], list(rest), fontsize=8)
+    right.invert_yaxis()
+    right.set_xlim(0, 1)
+    right.set_title("against the truth it never sees (shares)", fontsize=9)
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig

@@ -39,6 +39,7 @@ from clcot_kit.core import layout
 from clcot_kit.core.actions import ACTION_NAMES
 from clcot_kit.core.config_training import PolicyConfig
 from clcot_kit.hcot import prompts as pr
+from clcot_kit.sim.agents import run_lockstep
 from clcot_kit.training import decoding
 from clcot_kit.training.chat import chat_ids, questions, to_messages, with_history
 from clcot_kit.training.model import image_placeholder, image_size, pixel_values
@@ -86,7 +87,8 @@ class ChainPolicy:
         self.pad = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else self.end
         self.fallback = ACTION_NAMES.index(self.cfg.fallback_action)
         self.counts: Counter = Counter()
-        """steps, unparsed, cut answers: what the policy has done so far."""
+        """steps, unparsed, cut answers, cache slots read (decoding.CachedRows.slots_read):
+        what the policy has done so far."""
         self._questions: dict[str, list[str]] = {}
         self._chunks: dict[str, list[list[int]]] = {}
         self._firsts: dict[tuple, tuple[list[int], list[str]]] = {}
@@ -153,6 +155,8 @@ class ChainPolicy:
                 answers[i].append(t)
             if r + 1 < n_rounds:
                 logits = state.feed(chunks[r], closing=cut)
+        if isinstance(state, decoding.CachedRows):
+            self.counts["cache slots read"] += state.slots_read
         return [self._decision(targets[i], histories[i], answers[i]) for i in range(len(targets))]
 
     def _batch(self, prompts: list[list[int]], chunks: list[list[list[int]]]) -> decoding.Rows:
@@ -202,15 +206,32 @@ def target_name(obs: dict) -> str:
     return layout.CATEGORIES[int(obs["objectgoal"][0])].name
 
 
-@dataclass
-class _Slot:
-    """One environment of a batched run and the episode it is playing."""
+class ChainSlots:
+    """A ChainPolicy behind `sim.agents.run_lockstep`'s slot interface: each slot's past actions
+    (its history line) and the decisions of the first `keep_chains` episodes."""
 
-    env: object
-    episode: object = None
-    obs: dict | None = None
-    actions: list | None = None
-    chains: list | None = None
+    def __init__(self, policy: ChainPolicy, keep_chains: int = 1):
+        self.policy, self.keep = policy, keep_chains
+        self.chains: dict[int, list[Decision]] = {}  # episode index -> its decisions
+
+    def start(self, n: int) -> None:
+        self.actions: list[list[int]] = [[] for _ in range(n)]
+        self.index = [-1] * n
+
+    def reset_slot(self, slot: int, index: int) -> None:
+        self.actions[slot], self.index[slot] = [], index
+        if index < self.keep:
+            self.chains[index] = []
+
+    def act_slots(self, observations: list[dict], slots: list[int]) -> list[int]:
+        frames = np.stack([o["rgb"] for o in observations])
+        targets = [target_name(o) for o in observations]
+        decisions = self.policy.act(frames, targets, [self.actions[s] for s in slots])
+        for slot, decision in zip(slots, decisions, strict=True):
+            self.actions[slot].append(decision.action)
+            if self.index[slot] in self.chains:
+                self.chains[self.index[slot]].append(decision)
+        return [d.action for d in decisions]
 
 
 def run_batched(
@@ -218,43 +239,9 @@ def run_batched(
     progress: bool = True,
 ) -> tuple[list, list[list[Decision]]]:  # fmt: skip
     """Play `episodes` with up to `batch_size` environments stepped together (`make_env()` makes
-    one); a finished episode's environment takes the next episode. Returns the trajectories in
-    episode order and the decisions of the first `keep_chains` episodes."""
-    from tqdm.auto import tqdm
-
-    queue = list(enumerate(episodes))
-    slots = [_Slot(make_env()) for _ in range(min(batch_size, len(episodes)))]
-    results: dict[int, object] = {}
-    chains: dict[int, list[Decision]] = {}
-    bar = tqdm(total=len(episodes), desc="policy", disable=not progress)
-    for slot in slots:
-        _start(slot, queue)
-    while any(s.episode is not None for s in slots):
-        live = [s for s in slots if s.episode is not None]
-        frames = np.stack([s.obs["rgb"] for s in live])
-        decisions = policy.act(frames, [target_name(s.obs) for s in live],
-                               [s.actions for s in live])  # fmt: skip
-        for slot, d in zip(live, decisions, strict=True):
-            if slot.episode[0] < keep_chains:
-                slot.chains.append(d)
-            slot.obs, _, terminated, truncated, _ = slot.env.step(d.action)
-            slot.actions.append(d.action)
-            if terminated or truncated:
-                index = slot.episode[0]
-                results[index] = slot.env.unwrapped.trajectory
-                chains[index] = slot.chains
-                bar.update(1)
-                _start(slot, queue)
-    bar.close()
-    return [results[i] for i in range(len(episodes))], [
-        chains[i] for i in range(keep_chains) if i in chains
-    ]
-
-
-def _start(slot: _Slot, queue: list) -> None:
-    if not queue:
-        slot.episode = None
-        return
-    slot.episode = queue.pop(0)
-    slot.obs, _ = slot.env.reset(options={"episode": slot.episode[1]})
-    slot.actions, slot.chains = [], []
+    one; `sim.agents.run_lockstep`); a finished episode's environment takes the next episode.
+    Returns the trajectories in episode order and the decisions of the first `keep_chains`
+    episodes."""
+    slots = ChainSlots(policy, keep_chains)
+    trajectories = run_lockstep(make_env, slots, episodes, batch_size, progress, desc="policy")
+    return trajectories, [slots.chains[i] for i in range(min(keep_chains, len(episodes)))]

@@ -107,7 +107,7 @@ def finetune(
     if not 0 <= cfg.history_actions <= 16:
         raise ValueError(f"finetune --history {cfg.history_actions}: allowed 0..16 actions")
     preset, out = replace(preset, finetune=cfg), Path(out)
-    params = {**finetune_params(cfg), "base": _base_fingerprint(preset, out)}
+    params = {**finetune_params(cfg), "base": base_fingerprint(preset, out)}
     if _rank() > 0:  # under torchrun: rank 0 runs the stage, the others only train beside it
         return _finetune_worker(preset, out, params)
     build = partial(_finetune, preset, out)
@@ -125,7 +125,7 @@ def _finetune_worker(preset: Preset, out: Path, params: dict) -> dict:
     staging = folder.with_name(folder.name + ".staging")
     model, tokenizer, examples, _, _ = _prepare(preset, out)
     resume = (staging / "checkpoints").is_dir()
-    result = _train(preset, model, tokenizer, examples, staging, resume)
+    result = train_adapter(preset, model, tokenizer, examples, staging, resume)
     return {"rank": _rank(), "steps": result["steps"]}
 
 
@@ -143,7 +143,9 @@ def _prepare(preset: Preset, out: Path):
     return add_lora(model, cfg, added), tokenizer, examples, added, samples
 
 
-def _train(preset: Preset, model, tokenizer, examples, folder: Path, resume: bool) -> dict:
+def train_adapter(preset: Preset, model, tokenizer, examples, folder: Path, resume: bool) -> dict:
+    """Stage 1's training run of `model` (with its adapter) on `examples`, into `folder`
+    (Trainer's checkpoints there; `resume` continues from the last)."""
     cfg, c = preset.finetune, preset.confidence
     settings = RunSettings(cfg.max_steps, cfg.batch_size, cfg.learning_rate, cfg.warmup_steps,
                            cfg.weight_decay, cfg.seed, cfg.epochs, cfg.gradient_accumulation,
@@ -167,7 +169,7 @@ def finetuned_folder(preset: Preset, out: Path, **overrides) -> Path:
     return spec_folder(STAGES["finetune"], Path(out), finetune_params(cfg))
 
 
-def _base_fingerprint(preset: Preset, out: Path) -> dict:
+def base_fingerprint(preset: Preset, out: Path) -> dict:
     """What the adapter is trained on: the stage-0 manifest, or the local checkpoint's config."""
     base = preset.finetune.base_model
     if base is None:
@@ -185,29 +187,38 @@ def base_folder(preset: Preset, out: Path) -> Path:
 
 
 def _finetune(preset: Preset, out: Path, stage: StageRun) -> dict:
-    cfg = preset.finetune
     model, tokenizer, examples, added, samples = _prepare(preset, out)
-    result = _train(preset, model, tokenizer, examples, stage.staging, stage.resumed)
+    result = train_adapter(preset, model, tokenizer, examples, stage.staging, stage.resumed)
+    return save_adapter(preset, out, stage.staging, model, tokenizer, added, result, len(samples))
+
+
+def save_adapter(
+    preset: Preset, out: Path, folder: Path, model, tokenizer, added: list[int], result: dict,
+    samples: int,
+) -> dict:  # fmt: skip
+    """A stage-1 folder's files (what `load_finetuned` reads): the adapter in peft's format, the
+    tokenizer when action tokens were added, training.json, log.json, summary.json. Returns the
+    summary with the run's timing."""
     # peft records the base's path; relative to the run folder, so the bytes do not depend on it
     model.peft_config["default"].base_model_name_or_path = _base_record(preset, out)
     # peft's format: adapter_model.safetensors + config; the embedding matrix only when action
     # tokens were added (its new rows are part of the model then)
-    model.save_pretrained(stage.staging, save_embedding_layers=bool(added))
+    model.save_pretrained(folder, save_embedding_layers=bool(added))
     # peft's model card names the base by its absolute path: the run's bytes would depend on
     # where it ran; training.json says the same relative to the run folder
-    (stage.staging / "README.md").unlink(missing_ok=True)
+    (folder / "README.md").unlink(missing_ok=True)
     if added:  # the tokenizer with the action tokens travels with the adapter
-        tokenizer.save_pretrained(stage.staging)
-    drop_checkpoints(stage.staging)
+        tokenizer.save_pretrained(folder)
+    drop_checkpoints(folder)
     base_config = base_folder(preset, out) / "config.json"
-    record = {"base": _base_record(preset, out), "finetune": asdict(cfg),
+    record = {"base": _base_record(preset, out), "finetune": asdict(preset.finetune),
               "base_config_sha256": file_sha256(base_config)}  # fmt: skip
-    summary = {"samples": len(samples), "trainable": count_parameters(model, trainable_only=True),
+    summary = {"samples": samples, "trainable": count_parameters(model, trainable_only=True),
                "parameters": count_parameters(model), "steps": result["steps"],
                "final_loss": _final_loss(result["log"])}  # fmt: skip
-    _write_json(stage.staging / TRAINING_FILE, record)
-    _write_json(stage.staging / "log.json", result["log"])
-    _write_json(stage.staging / "summary.json", summary)
+    _write_json(folder / TRAINING_FILE, record)
+    _write_json(folder / "log.json", result["log"])
+    _write_json(folder / "summary.json", summary)
     return {**summary, **result["timing"]}
 
 
