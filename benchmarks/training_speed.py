@@ -15,7 +15,7 @@
    path before issue 12 §5) in this run, and the matmul bound: the act's matmul FLOPs at the
    measured GFLOP/s. Attention reads the KV cache from memory, which no FLOP bound shows: the
    keys and values the act's attention read (`cache slots read`, counted by the policy) at the
-   read bandwidth measured in this run (summing a 256 MB tensor) give a second bound, and the
+   read bandwidth measured in this run (summing a 128 MB tensor) give a second bound, and the
    two added are what one thread could at best do if nothing else cost time.
 4. **Two threads**: the matmul and read bounds and batch 64 again with torch on both cores
    (the §5 goal is "on 2 cores").
@@ -175,7 +175,7 @@ def _matmul_flops(policy: ChainPolicy, args: tuple) -> float:
     return float(sum(e.flops for e in prof.key_averages() if e.key in MATMULS))
 
 
-def read_gbps(megabytes: int = 256, repeats: int = 10) -> float:
+def read_gbps(megabytes: int = 128, repeats: int = 20) -> float:
     """GB/s of reading a float32 tensor far larger than the caches (its sum)."""
     x = torch.ones(megabytes * 2**20 // 4)
     x.sum()
@@ -238,7 +238,7 @@ def main() -> None:
     out = ck.pipeline.run_dir(preset)
     bound, gbps = matmul_gflops(), read_gbps()
     rows = [("matmul bound, float32 1024^2, one thread: GFLOP/s", f"{bound:.1f}"),
-            ("read bandwidth, 256 MB float32 sum, one thread: GB/s", f"{gbps:.1f}")]  # fmt: skip
+            ("read bandwidth, 128 MB float32 sum, one thread: GB/s", f"{gbps:.1f}")]  # fmt: skip
     rows += training_rows(preset, out, args.steps, bound)
     if (out / "models" / "base" / "config.json").is_file():
         policy, rates = policy_rows(preset, out, (16, 64, 128), (bound, gbps))
