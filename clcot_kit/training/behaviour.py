@@ -41,9 +41,12 @@ class StepTruth:
     """(steps,) bool: the agent's position changed (a blocked move_forward leaves it)."""
 
 
-def replay_truth(preset: Preset, trajectory: Trajectory, split: str = "val") -> StepTruth:
-    """Replay `trajectory`'s actions and read, before each one, what the policy could not."""
-    env = ObjectNavEnv(preset=preset, split=split)
+def replay_truth(
+    preset: Preset, trajectory: Trajectory, split: str = "val", env: ObjectNavEnv | None = None
+) -> StepTruth:
+    """Replay `trajectory`'s actions and read, before each one, what the policy could not
+    (`env`: an environment of `preset` and `split` to reuse; a new one by default)."""
+    env = env or ObjectNavEnv(preset=preset, split=split)
     env.reset(options={"episode": trajectory.episode})
     ids = [box.box_id + 1 for box in env.world.targets(env.target)]
     least = preset.task.min_visible_fraction
@@ -68,7 +71,8 @@ def behaviour(
 ) -> dict[str, float]:  # fmt: skip
     """Shares over all steps and episodes of `trajectories` (see the module docstring); the P1
     rows need `chains`, the policy's Decisions per step, one list per trajectory."""
-    truths = [replay_truth(preset, t, split) for t in trajectories]
+    env = ObjectNavEnv(preset=preset, split=split)
+    truths = [replay_truth(preset, t, split, env) for t in trajectories]
     actions = np.concatenate([np.asarray(t.actions, int) for t in trajectories])
     in_view = np.concatenate([x.in_view for x in truths])
     wins = np.concatenate([x.stop_wins for x in truths])

@@ -41,9 +41,6 @@ from clcot_kit.hcot import prompts as pr
 from clcot_kit.hcot.datasets import annotate_demo, make_annotator, make_sample
 from clcot_kit.hcot.qa import Sample, save_samples
 from clcot_kit.training import stages
-from clcot_kit.training.chat import ensure_action_tokens
-from clcot_kit.training.examples import qa_examples
-from clcot_kit.training.model import image_placeholder, load_vlm
 
 STAGE = "reactive-finetune"
 DEMONSTRATOR = "reactive"
@@ -62,8 +59,8 @@ def reactive_finetune(
         raise ValueError(f"reactive-finetune --history {cfg.history_actions}: allowed 0..16")
     config = config or ReactiveConfig()
     preset, out = replace(preset, finetune=cfg), Path(out)
-    params = {"variant": cfg.variant, "weighting": cfg.weighting, "history": cfg.history_actions,
-              "base": stages.base_fingerprint(preset, out), "reactive": asdict(config)}  # fmt: skip
+    params = {**_folder_params(cfg), "base": stages.base_fingerprint(preset, out),
+              "reactive": asdict(config)}  # fmt: skip
     build = partial(_build, preset, out, config)
     return run_stage(STAGE, preset, out, build, params=params, force=force)
 
@@ -71,9 +68,14 @@ def reactive_finetune(
 def adapter_folder(preset: Preset, out: Path, **overrides) -> Path:
     """The stage's output folder for the preset's finetune config, with `overrides` of its
     fields (`weighting="uniform"`, `history_actions=0`)."""
-    cfg = replace(preset.finetune, **overrides)
-    params = {"variant": cfg.variant, "weighting": cfg.weighting, "history": cfg.history_actions}
-    return spec_folder(STAGES[STAGE], Path(out), params)
+    return spec_folder(
+        STAGES[STAGE], Path(out), _folder_params(replace(preset.finetune, **overrides))
+    )
+
+
+def _folder_params(cfg) -> dict:
+    """The fields of the folder name, from a FinetuneConfig."""
+    return {"variant": cfg.variant, "weighting": cfg.weighting, "history": cfg.history_actions}
 
 
 def _build(preset: Preset, out: Path, config: ReactiveConfig, stage: StageRun) -> dict:
@@ -87,12 +89,10 @@ def _build(preset: Preset, out: Path, config: ReactiveConfig, stage: StageRun) -
     qa_root = stage.staging / "qa"
     samples = annotate_demos(preset, out, kept, qa_root)
     save_samples(qa_root / "samples.jsonl", samples)
-    model, tokenizer = load_vlm(stages.base_folder(preset, out))
-    added = ensure_action_tokens(model, tokenizer)
     actions = {d.demo_id: list(d.actions) for d in kept}
-    examples = qa_examples(samples, qa_root, tokenizer, image_placeholder(model.config),
-                           preset.finetune.history_actions, actions)  # fmt: skip
-    model = stages.add_lora(model, preset.finetune, added)
+    model, tokenizer, examples, added = stages.adapter_inputs(
+        preset, out, samples, qa_root, actions
+    )
     result = stages.train_adapter(preset, model, tokenizer, examples, stage.staging, False)
     summary = stages.save_adapter(
         preset, out, stage.staging, model, tokenizer, added, result, len(samples)

@@ -135,12 +135,21 @@ def _prepare(preset: Preset, out: Path):
     cfg = preset.finetune
     samples = load_dataset(out / "qa", cfg.variant, cfg.dataset)
     check_stage1_targets(samples, cfg.dataset)
+    actions = demo_actions(sorted((out / "demos" / "clean").glob("*.jsonl")))
+    return (*adapter_inputs(preset, out, samples, out / "qa", actions), samples)
+
+
+def adapter_inputs(
+    preset: Preset, out: Path, samples: list, qa_root: Path, actions: dict[str, list[int]]
+) -> tuple:
+    """(base model with a fresh adapter, tokenizer, examples, action tokens added) for stage 1
+    on `samples` (frames under `qa_root`, `actions`: demo id -> its actions, the history)."""
+    cfg = preset.finetune
     model, tokenizer = load_vlm(base_folder(preset, out))
     added = ensure_action_tokens(model, tokenizer)
-    actions = demo_actions(sorted((out / "demos" / "clean").glob("*.jsonl")))
-    examples = qa_examples(samples, out / "qa", tokenizer, image_placeholder(model.config),
+    examples = qa_examples(samples, qa_root, tokenizer, image_placeholder(model.config),
                            cfg.history_actions, actions, progress=_rank() == 0)  # fmt: skip
-    return add_lora(model, cfg, added), tokenizer, examples, added, samples
+    return add_lora(model, cfg, added), tokenizer, examples, added
 
 
 def train_adapter(preset: Preset, model, tokenizer, examples, folder: Path, resume: bool) -> dict:
