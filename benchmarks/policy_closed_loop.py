@@ -2,6 +2,7 @@
 
     python benchmarks/policy_closed_loop.py                     # the models under runs/small/models
     python benchmarks/policy_closed_loop.py --per-scene 5 --no-record
+    python benchmarks/policy_closed_loop.py --out runs/b           # the models under runs/b/small
 
 Plays each fine-tuned stage-1 model found under runs/small/models/ (its multi-turn chain, batched,
 clcot_kit.training.closed_loop) and the human-like searcher on the same validation episodes (the
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -61,16 +63,18 @@ def main() -> None:
     parser.add_argument("--per-scene", type=int, default=10, help="episodes per val scene")
     parser.add_argument("--batch", type=int, default=None, help="environments per batch")
     parser.add_argument("--no-record", action="store_true")
+    parser.add_argument("--models", default="*-h*", help="a glob of model folders (default all)")
+    parser.add_argument("--out", default=None, help="root of the run folder (default runs/)")
     args = parser.parse_args()
     preset = ck.get_preset("small")
-    out = ck.run_dir(preset)
+    out = ck.run_dir(preset, args.out)
     episodes = ps.first_per_scene(ps.study_episodes(preset, "val"), args.per_scene)
     searcher = ps.run_study(preset, episodes, ("searcher_layout",), workers=1)["searcher_layout"]
     base = ck.metrics.summarize(searcher, ("success", "spl"), seed=0)
     rows = [("episodes (val, novel scenes)", str(len(episodes))),
             ("human-like searcher SR / SPL",
              f"{fmt(base, 'success')} / {fmt(base, 'spl')}")]  # fmt: skip
-    for folder in sorted((out / "models").glob("*-h*")):
+    for folder in sorted((out / "models").glob(args.models)):
         if not (folder / "training.json").is_file():
             continue
         policy = policy_from_folder(preset, folder, out)
@@ -85,7 +89,10 @@ def main() -> None:
                      f"{unparsed:.3f}; {result['env_steps_per_second']:.0f}"))  # fmt: skip
         rows += behaviour_rows(folder.name, behaviour(preset, result["trajectories"],
                                                       result["chains"]))  # fmt: skip
-    stamp = machine_stamp("one thread, small preset")
+    out = out.resolve()
+    root = Path(__file__).resolve().parent.parent
+    where = out.relative_to(root) if out.is_relative_to(root) else out
+    stamp = machine_stamp(f"one thread, small preset, the models of {where}")
     publish("policy_closed_loop", "The fine-tuned policy in closed loop", stamp, rows,
             not args.no_record)  # fmt: skip
 

@@ -12,12 +12,12 @@ Stages of this release:
   pretrain     stage 0: the compact VLM's tokenizer and base weights (captions, commonsense QA),
                in models/base/
   finetune     stage 1: a LoRA adapter on one QA dataset (--variant, --dataset, --weighting,
-               --history), in
-               models/<variant>-<dataset>-<weighting>-h<k>/
+               --history, --blocked), in
+               models/<variant>-<dataset>-<weighting>-h<k>/ (h<k>b with --blocked)
   reactive-finetune
                issue 12's second route: an adapter trained on the reactive demonstrator's
-               chains (--variant, --weighting, --history), in
-               models/<variant>-reactive-<weighting>-h<k>/
+               chains (--variant, --weighting, --history, --blocked), in
+               models/<variant>-reactive-<weighting>-h<k>/ (h<k>b with --blocked)
   reproduce    every stage above but reactive-finetune, in order (what `make reproduce` runs)
 
 Each stage writes one folder with a manifest (what it read, what it wrote, checksums), holds the
@@ -105,6 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="finetune: the previous k actions written into the prompt (default the preset's "
         "finetune.history_actions, 4; 0 is the paper's prompt)",
     )
+    parser.add_argument(
+        "--blocked",
+        action="store_true",
+        default=None,
+        help="finetune, reactive-finetune: write a forward step that came up short as "
+        '"move_forward blocked" in the history line (finetune.history_blocked, default off)',
+    )
     parser.add_argument("--out", default="runs", help="root folder of the outputs (default runs/)")
     parser.add_argument(
         "--force",
@@ -150,10 +157,11 @@ def run_stage(args: argparse.Namespace, preset: Preset, out: Path) -> dict:
         return {v: str(pipeline.export(preset, out, v, dataset, args.force)) for v in variants}
     if args.stage == "finetune":
         options = {"variant": args.variant, "dataset": args.dataset, "weighting": args.weighting,
-                   "history": args.history}  # fmt: skip
+                   "history": args.history, "blocked": args.blocked}  # fmt: skip
         return pipeline.finetune(preset, out, **options, force=args.force)
     if args.stage == "reactive-finetune":
-        options = {"variant": args.variant, "weighting": args.weighting, "history": args.history}
+        options = {"variant": args.variant, "weighting": args.weighting, "history": args.history,
+                   "blocked": args.blocked}  # fmt: skip
         return pipeline.reactive_finetune(preset, out, **options, force=args.force)
     return STAGES[args.stage](preset, out, force=args.force)
 

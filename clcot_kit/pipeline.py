@@ -139,22 +139,27 @@ def pretrain(preset: Preset, out: Path, force: bool = False) -> dict:
 def finetune(
     preset: Preset, out: Path, variant: str | None = None, dataset: str | None = None,
     weighting: str | None = None, history: int | None = None, force: bool = False,
+    blocked: bool | None = None,
 ) -> dict:  # fmt: skip
     """Stage 1: LoRA fine-tuning on one QA dataset (clcot_kit.training.stages)."""
     from clcot_kit.training import stages as training
 
-    return training.finetune(preset, out, variant, dataset, weighting, history, force=force)
+    return training.finetune(
+        preset, out, variant, dataset, weighting, history, force=force, blocked=blocked
+    )
 
 
 def reactive_finetune(
     preset: Preset, out: Path, variant: str | None = None, weighting: str | None = None,
-    history: int | None = None, force: bool = False,
+    history: int | None = None, force: bool = False, blocked: bool | None = None,
 ) -> dict:  # fmt: skip
     """Issue 12 §0's second route: an adapter trained on the reactive demonstrator's chains
     (clcot_kit.training.reactive_vlm; not part of `reproduce`)."""
     from clcot_kit.training import reactive_vlm
 
-    return reactive_vlm.reactive_finetune(preset, out, variant, weighting, history, force=force)
+    return reactive_vlm.reactive_finetune(
+        preset, out, variant, weighting, history, force=force, blocked=blocked
+    )
 
 
 def reproduce(preset: Preset, out: Path, force: bool = False) -> dict:

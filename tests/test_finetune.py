@@ -147,6 +147,12 @@ def test_a_mismatched_or_missing_base_is_named(root, tmp_path):
         stages.load_finetuned(tmp_path)
 
 
+def test_a_base_without_the_blocked_word_is_refused_by_name(root):
+    cfg = replace(PRESET.finetune, history_blocked=True, base_model=str(root / "base"))
+    with pytest.raises(ValueError, match=r"no token for blocked, .*pretrain --force"):
+        stages.adapter_inputs(replace(PRESET, finetune=cfg), root, [], root / "qa", {})
+
+
 def test_no_held_out_category_is_a_stage1_target(root):
     c16 = load_dataset(root / "qa", "hcot", "hd35k_c16")
     assert c16 and not leaked_samples(c16)

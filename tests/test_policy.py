@@ -1,6 +1,7 @@
 """The multi-turn policy: parsing and fallback counts on a scripted fake model, the KV cache
 against full recomputation, batched rows against single rows, the fast decoding path against the
-model's own forward (and a LoRA model against its merged copy), and a batched closed-loop run."""
+model's own forward (and a LoRA model against its merged copy), a batched closed-loop run, and
+the blocked-step marks of the history line."""
 
 from __future__ import annotations
 
@@ -10,12 +11,12 @@ import numpy as np
 import pytest
 import torch
 
-from clcot_kit.core.actions import ACTION_NAMES, TURN_LEFT, TURN_RIGHT
+from clcot_kit.core.actions import ACTION_NAMES, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
 from clcot_kit.core.config import PolicyConfig, get_preset
 from clcot_kit.training import decoding, stages
-from clcot_kit.training.chat import questions
+from clcot_kit.training.chat import BLOCKED, questions
 from clcot_kit.training.model import build_vlm, pixel_values
-from clcot_kit.training.policy import ChainPolicy, run_batched
+from clcot_kit.training.policy import ChainPolicy, ChainSlots, Decision, run_batched
 from clcot_kit.training.tokenizer import build_tokenizer, build_vocabulary
 
 PRESET = get_preset("tiny")
@@ -223,9 +224,40 @@ class _Rebatching:
     """Gives the scripted model one script row per live environment."""
 
     def __init__(self, policy):
-        self.policy = policy
+        self.policy, self.blocked_step = policy, policy.blocked_step
 
     def act(self, frames, targets, histories):
         model = self.policy.model
         model.scripts, model.at = [model.scripts[0]] * len(targets), [0] * len(targets)
         return self.policy.act(frames, targets, histories)
+
+
+class _ForwardRecorder:
+    """A stand-in ChainPolicy: always move_forward; records the histories it is given."""
+
+    blocked_step = 0.25
+
+    def __init__(self):
+        self.histories = []
+
+    def act(self, frames, targets, histories):
+        self.histories.append([list(h) for h in histories])
+        return [Decision(MOVE_FORWARD, [], True) for _ in targets]
+
+
+def test_the_slots_mark_a_forward_step_that_did_not_move_as_blocked():
+    recorder = _ForwardRecorder()
+    slots = ChainSlots(recorder, keep_chains=0)
+    slots.start(2)
+    slots.reset_slot(0, 0)
+    slots.reset_slot(1, 1)
+    frame, goal = np.zeros((4, 4, 3), np.uint8), np.array([0])
+    walk = [[0.0, 0.0], [0.25, 0.0], [0.25, 0.0], [0.3, 0.0]]  # moved, blocked, short (0.05 m)
+    for gps in walk:
+        obs = [{"rgb": frame, "objectgoal": goal, "gps": np.array(g)} for g in (gps, [0.0, 0.0])]
+        slots.act_slots(obs, [0, 1])
+    assert recorder.histories[-1][0] == [MOVE_FORWARD, BLOCKED, BLOCKED]
+    assert recorder.histories[-1][1] == [BLOCKED, BLOCKED, BLOCKED]  # never moved
+    recorder.blocked_step = None  # a policy trained without the mark sees plain actions
+    slots.act_slots(obs, [0, 1])
+    assert recorder.histories[-1][0] == [MOVE_FORWARD, BLOCKED, BLOCKED, MOVE_FORWARD]

@@ -46,17 +46,21 @@ def test_each_sample_carries_the_action_taken_at_its_step(demos, tmp_path):
 
 
 def test_the_stage_trains_an_adapter_the_policy_plays(tiny_reference, tmp_path):
+    """With the blocked marks (the route's setting on small): the stage's whole path, and the
+    policy it gives reads blocked steps from gps."""
     run = tmp_path / "tiny"
     shutil.copytree(tiny_reference.root / "tiny", run)
-    summary = rv.reactive_finetune(PRESET, run)
-    folder = rv.adapter_folder(PRESET, run)
-    assert folder.name == "hcot-reactive-confidence-h4"
+    summary = rv.reactive_finetune(PRESET, run, blocked=True)
+    folder = rv.adapter_folder(PRESET, run, history_blocked=True)
+    assert folder.name == "hcot-reactive-confidence-h4b"
+    assert rv.adapter_folder(PRESET, run).name == "hcot-reactive-confidence-h4"
     outcomes = json.loads((folder / "demos.json").read_text())
     assert summary["successful demos"] == sum(o["success"] for o in outcomes.values()) > 0
     kept = {json.loads(line)["provenance"]["demo_id"]
             for line in (folder / "qa" / "samples.jsonl").read_text().splitlines()}  # fmt: skip
     assert kept <= {k for k, o in outcomes.items() if o["success"]}
     policy = policy_from_folder(PRESET, folder, run)
+    assert policy.blocked_step == PRESET.agent.forward_step
     frames = np.zeros((2, PRESET.camera.height, PRESET.camera.width, 3), np.uint8)
     assert len(policy.act(frames, ["sofa", "bed"], [[], [1]])) == 2
-    assert "up_to_date" in rv.reactive_finetune(PRESET, run)
+    assert "up_to_date" in rv.reactive_finetune(PRESET, run, blocked=True)

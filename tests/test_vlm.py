@@ -10,7 +10,15 @@ import pytest
 import torch
 
 from clcot_kit.core.config import get_preset
-from clcot_kit.training.chat import IGNORE, encode, history_text, questions, with_history
+from clcot_kit.training.chat import (
+    BLOCKED,
+    IGNORE,
+    encode,
+    history_codes,
+    history_text,
+    questions,
+    with_history,
+)
 from clcot_kit.training.model import (
     build_vlm,
     image_placeholder,
@@ -67,6 +75,16 @@ def test_history_is_written_after_the_image_line():
     assert conv[0]["value"].startswith("<image>\nYour last 2 actions: none, turn_right. Which")
     assert with_history(CONVERSATION, [3], 0) == CONVERSATION
     assert CONVERSATION[0]["value"] == "<image>\nWhich objects do you see?"  # not mutated
+
+
+def test_a_forward_step_that_came_up_short_is_written_blocked():
+    poses = [(0, 0), (0.25, 0), (0.25, 0), (0.3, 0.05), (0.3, 0.05)]  # moved, 0, 0.07 m, turned
+    codes = history_codes([1, 1, 1, 2], poses, forward_step=0.25)
+    assert codes == [1, BLOCKED, BLOCKED, 2]
+    assert history_text(codes, 3) == (
+        "Your last 3 actions: move_forward blocked, move_forward blocked, turn_left."
+    )
+    assert history_codes([1, 1], poses[:2], 0.25) == [1, 1]  # the last step's result unknown yet
 
 
 def test_save_then_load_gives_identical_logits(tok, tmp_path):

@@ -81,6 +81,11 @@ class FinetuneConfig:
     """The agent's previous k actions, written as text into the first question. The action label
     is barely learnable from one frame (issue 12 §0: 0.42 against a majority of 0.40) while the
     last 4 actions alone predict it at 0.66 (NOTES.md). 0 is the paper's prompt (an ablation)."""
+    history_blocked: bool = False
+    """Write a forward step that moved under half a step as "move_forward blocked" in the history
+    line (chat.BLOCKED; from the poses in training, from gps at test time). Off by default: the
+    paper's prompt has no history at all; issue 12 §0 measured that, without the mark, every
+    learned policy walks into the first wall and stays there."""
     lora_r: int = 8
     """LoRA rank (Table II: 8)."""
     lora_alpha: int = 16

@@ -8,23 +8,31 @@ whose prefixes are not prefixes of the whole is refused by name.
 
 The previous k actions (`VlmConfig.history_actions`) are written into the first question, after
 the image line: "Your last 4 actions: none, none, turn_left, move_forward." ("none" before the
-episode's first step), as the policy writes its own at test time.
+episode's first step), as the policy writes its own at test time. With
+`FinetuneConfig.history_blocked`, a forward step that came up short is written "move_forward
+blocked" (`BLOCKED`, read from the poses in training and from `gps` at test time).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from transformers import PreTrainedTokenizerBase
 
-from clcot_kit.core.actions import ACTION_NAMES
+from clcot_kit.core.actions import ACTION_NAMES, MOVE_FORWARD
 from clcot_kit.hcot import prompts as pr
 
 IMAGE = "<image>"
 IGNORE = -100
 """Label of tokens that are not supervised (questions, image, template)."""
 ROLE = {"human": "user", "gpt": "assistant"}
+BLOCKED = len(ACTION_NAMES)
+"""A history code beside the six actions: a move_forward that moved the agent less than half a
+step. Why: a policy that walks into a wall sees "move_forward" in its history either way, and no
+demonstrator walks into walls, so without the mark a blocked state looks like a free run."""
+HISTORY_NAMES = (*ACTION_NAMES, "move_forward blocked")
 
 
 @dataclass
@@ -40,11 +48,26 @@ class Encoded:
     n_images: int
 
 
+def history_codes(
+    actions: Sequence[int], positions: Sequence[Sequence[float]], forward_step: float
+) -> list[int]:
+    """`actions` with each move_forward that moved under half of `forward_step` as BLOCKED;
+    `positions[i]` is the (x, y) (or gps) before action i (len(actions) or len(actions) + 1)."""
+    codes = list(actions)
+    for i, a in enumerate(actions[: len(positions) - 1]):
+        if a == MOVE_FORWARD and math.dist(positions[i][:2], positions[i + 1][:2]) < (
+            0.5 * forward_step
+        ):
+            codes[i] = BLOCKED
+    return codes
+
+
 def history_text(previous: Sequence[int], k: int) -> str:
-    """'Your last k actions: ...' with the k most recent of `previous` (oldest first)."""
+    """'Your last k actions: ...' with the k most recent of `previous` (oldest first; codes of
+    HISTORY_NAMES)."""
     if k <= 0:
         return ""
-    recent = [ACTION_NAMES[a] for a in list(previous)[-k:]]
+    recent = [HISTORY_NAMES[a] for a in list(previous)[-k:]]
     recent = ["none"] * (k - len(recent)) + recent
     return f"Your last {k} actions: {', '.join(recent)}."
 

@@ -25,7 +25,10 @@ def policy_from_folder(preset: Preset, folder: str | Path, run: Path | None = No
     """The ChainPolicy of a stage-1 output folder, with the variant and history it was
     trained with."""
     model, tokenizer, cfg = load_finetuned(folder, run)
-    return ChainPolicy(model, tokenizer, cfg["variant"], cfg["history_actions"], preset.policy)
+    step = preset.agent.forward_step if cfg.get("history_blocked", False) else None
+    return ChainPolicy(
+        model, tokenizer, cfg["variant"], cfg["history_actions"], preset.policy, blocked_step=step
+    )
 
 
 def evaluate_policy(

@@ -3,8 +3,9 @@
 Stage 1's examples come from a QA dataset (clcot_kit.hcot.qa): the sample's conversation with
 the demonstrator's previous k actions written in (chat.with_history; they come from the cleaned
 demonstration the sample was cut from, as the policy's come from its own past), its PNG frame
-(its path: the collator reads it) and its confidence. Stage 0's come from
-clcot_kit.training.pretrain_data, with confidence 1.
+(its path: the collator reads it) and its confidence. With `history_blocked`, a forward step the
+poses show came up short is the BLOCKED code (chat.history_codes), as the policy reads it from
+gps. Stage 0's come from clcot_kit.training.pretrain_data, with confidence 1.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from transformers import PreTrainedTokenizerBase
 
 from clcot_kit.demos.files import DemoSet
 from clcot_kit.hcot.qa import Sample
-from clcot_kit.training.chat import encode, with_history
+from clcot_kit.training.chat import encode, history_codes, with_history
 
 
 def example(
@@ -41,12 +42,22 @@ def example(
     }
 
 
-def demo_actions(clean_files: Iterable[Path]) -> dict[str, list[int]]:
-    """demo id -> its whole action list, from cleaned demonstration files."""
+def demo_history(demo, blocked_step: float | None = None) -> list[int]:
+    """A demonstration's actions as history codes: its actions, with each forward step that
+    moved under half of `blocked_step` (the forward step) as chat.BLOCKED when it is given."""
+    if blocked_step is None:
+        return list(demo.actions)
+    return history_codes(demo.actions, demo.poses, blocked_step)
+
+
+def demo_actions(
+    clean_files: Iterable[Path], blocked_step: float | None = None
+) -> dict[str, list[int]]:
+    """demo id -> its whole history (demo_history), from cleaned demonstration files."""
     actions: dict[str, list[int]] = {}
     for path in clean_files:
         for demo in DemoSet(path):
-            actions[demo.demo_id] = list(demo.actions)
+            actions[demo.demo_id] = demo_history(demo, blocked_step)
     return actions
 
 

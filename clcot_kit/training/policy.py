@@ -41,7 +41,13 @@ from clcot_kit.core.config_training import PolicyConfig
 from clcot_kit.hcot import prompts as pr
 from clcot_kit.sim.agents import run_lockstep
 from clcot_kit.training import decoding
-from clcot_kit.training.chat import chat_ids, questions, to_messages, with_history
+from clcot_kit.training.chat import (
+    chat_ids,
+    history_codes,
+    questions,
+    to_messages,
+    with_history,
+)
 from clcot_kit.training.model import image_placeholder, image_size, pixel_values
 from clcot_kit.training.tokenizer import IM_END
 
@@ -65,11 +71,14 @@ class ChainPolicy:
 
     `direct`: decode through decoding.CachedRows (None: when `decoding.supports` the model),
     with a copy of the model's weights as they are now (training the model further does not
-    change the policy); False: the model as given, through its own forward and cache."""
+    change the policy); False: the model as given, through its own forward and cache.
+    `blocked_step`: the agent's forward step when its history line marks blocked steps
+    (finetune.history_blocked; ChainSlots reads them from gps), else None."""
 
     def __init__(
         self, model, tokenizer: PreTrainedTokenizerBase, variant: str, history_actions: int,
         cfg: PolicyConfig | None = None, direct: bool | None = None,
+        blocked_step: float | None = None,
     ):  # fmt: skip
         if direct is None:
             direct = decoding.supports(model)
@@ -79,6 +88,7 @@ class ChainPolicy:
         self._store: list[torch.Tensor] = []  # the cache's buffers, kept from batch to batch
         self.tok, self.variant = tokenizer, variant
         self.history, self.cfg = history_actions, cfg or PolicyConfig()
+        self.blocked_step = blocked_step
         config = model.config
         self.placeholder, self.side = image_placeholder(config), image_size(config)
         self.end = tokenizer.convert_tokens_to_ids(IM_END)
@@ -208,7 +218,8 @@ def target_name(obs: dict) -> str:
 
 class ChainSlots:
     """A ChainPolicy behind `sim.agents.run_lockstep`'s slot interface: each slot's past actions
-    (its history line) and the decisions of the first `keep_chains` episodes."""
+    (its history line, a blocked forward step marked from gps when the policy has a
+    `blocked_step`) and the decisions of the first `keep_chains` episodes."""
 
     def __init__(self, policy: ChainPolicy, keep_chains: int = 1):
         self.policy, self.keep = policy, keep_chains
@@ -216,22 +227,35 @@ class ChainSlots:
 
     def start(self, n: int) -> None:
         self.actions: list[list[int]] = [[] for _ in range(n)]
+        self.gps: list[np.ndarray | None] = [None] * n
         self.index = [-1] * n
 
     def reset_slot(self, slot: int, index: int) -> None:
-        self.actions[slot], self.index[slot] = [], index
+        self.actions[slot], self.gps[slot], self.index[slot] = [], None, index
         if index < self.keep:
             self.chains[index] = []
 
     def act_slots(self, observations: list[dict], slots: list[int]) -> list[int]:
         frames = np.stack([o["rgb"] for o in observations])
         targets = [target_name(o) for o in observations]
+        if self.policy.blocked_step is not None:
+            for slot, obs in zip(slots, observations, strict=True):
+                self._mark_blocked(slot, obs["gps"])
         decisions = self.policy.act(frames, targets, [self.actions[s] for s in slots])
         for slot, decision in zip(slots, decisions, strict=True):
             self.actions[slot].append(decision.action)
             if self.index[slot] in self.chains:
                 self.chains[self.index[slot]].append(decision)
         return [d.action for d in decisions]
+
+    def _mark_blocked(self, slot: int, gps: np.ndarray) -> None:
+        """The slot's last action as chat.BLOCKED when it was a forward step that came short."""
+        previous, self.gps[slot] = self.gps[slot], np.asarray(gps, float).copy()
+        if previous is not None and self.actions[slot]:
+            codes = history_codes(
+                self.actions[slot][-1:], [previous, gps], self.policy.blocked_step
+            )
+            self.actions[slot][-1] = codes[0]
 
 
 def run_batched(

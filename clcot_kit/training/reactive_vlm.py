@@ -15,7 +15,8 @@ is the kit's.
 3. annotates each kept step with the `annotate` stage's annotator: the same templates,
    answerers and confidence scores. The action in the chain is the demonstrator's;
 4. trains an adapter on stage 0's base model as `finetune` does, and saves it in the same format
-   (models/<variant>-reactive-<weighting>-h<k>/, read by `stages.load_finetuned`).
+   (models/<variant>-reactive-<weighting>-h<k>/, read by `stages.load_finetuned`; h<k>b when
+   the history line marks blocked steps, `--blocked`).
 
 It also writes qa/ (images and samples.jsonl, for inspection) and demos.json (the demonstrator's
 outcome per episode). It is not part of `reproduce`, because it trains a second model.
@@ -41,6 +42,7 @@ from clcot_kit.hcot import prompts as pr
 from clcot_kit.hcot.datasets import annotate_demo, make_annotator, make_sample
 from clcot_kit.hcot.qa import Sample, save_samples
 from clcot_kit.training import stages
+from clcot_kit.training.examples import demo_history
 
 STAGE = "reactive-finetune"
 DEMONSTRATOR = "reactive"
@@ -49,10 +51,12 @@ DEMONSTRATOR = "reactive"
 def reactive_finetune(
     preset: Preset, out: Path, variant: str | None = None, weighting: str | None = None,
     history: int | None = None, force: bool = False, config: ReactiveConfig | None = None,
+    blocked: bool | None = None,
 ) -> dict:  # fmt: skip
     """The `reactive-finetune` stage (see the module docstring); the options are `finetune`'s,
     defaults from the preset's finetune config."""
-    overrides = {"variant": variant, "weighting": weighting, "history_actions": history}
+    overrides = {"variant": variant, "weighting": weighting, "history_actions": history,
+                 "history_blocked": blocked}  # fmt: skip
     cfg = replace(preset.finetune, **{k: v for k, v in overrides.items() if v is not None})
     pr.check_variant(cfg.variant)
     if not 0 <= cfg.history_actions <= 16:
@@ -75,7 +79,11 @@ def adapter_folder(preset: Preset, out: Path, **overrides) -> Path:
 
 def _folder_params(cfg) -> dict:
     """The fields of the folder name, from a FinetuneConfig."""
-    return {"variant": cfg.variant, "weighting": cfg.weighting, "history": cfg.history_actions}
+    return {
+        "variant": cfg.variant,
+        "weighting": cfg.weighting,
+        "history": stages.history_field(cfg),
+    }
 
 
 def _build(preset: Preset, out: Path, config: ReactiveConfig, stage: StageRun) -> dict:
@@ -89,7 +97,7 @@ def _build(preset: Preset, out: Path, config: ReactiveConfig, stage: StageRun) -
     qa_root = stage.staging / "qa"
     samples = annotate_demos(preset, out, kept, qa_root)
     save_samples(qa_root / "samples.jsonl", samples)
-    actions = {d.demo_id: list(d.actions) for d in kept}
+    actions = {d.demo_id: demo_history(d, stages.blocked_step(preset)) for d in kept}
     model, tokenizer, examples, added = stages.adapter_inputs(
         preset, out, samples, qa_root, actions
     )

@@ -35,12 +35,18 @@ from clcot_kit.hcot.datasets import check_training_dataset
 from clcot_kit.hcot.prompts import check_variant, variant_names
 from clcot_kit.hcot.qa import load_dataset, load_samples
 from clcot_kit.training import pretrain_data as p0
-from clcot_kit.training.chat import action_token_ids, ensure_action_tokens, history_text
+from clcot_kit.training.chat import (
+    BLOCKED,
+    HISTORY_NAMES,
+    action_token_ids,
+    ensure_action_tokens,
+    history_text,
+)
 from clcot_kit.training.examples import demo_actions, example, qa_examples
 from clcot_kit.training.leakage import check_stage1_targets
 from clcot_kit.training.model import build_vlm, count_parameters, image_placeholder, load_vlm
 from clcot_kit.training.run import RunSettings, drop_checkpoints, train
-from clcot_kit.training.tokenizer import build_tokenizer, build_vocabulary
+from clcot_kit.training.tokenizer import build_tokenizer, build_vocabulary, unknown_words
 
 TRAINING_FILE = "training.json"
 
@@ -88,7 +94,7 @@ def _corpus_texts(conversations: list[list[dict]], qa_root: Path) -> list[str]:
         path = qa_root / variant / "samples.jsonl"
         if path.exists():
             texts += [t["value"] for s in load_samples(path) for t in s.conversation]
-    texts += [history_text(range(6), k) for k in range(1, 10)]
+    texts += [history_text(range(len(HISTORY_NAMES)), k) for k in range(1, 10)]
     return texts
 
 
@@ -96,11 +102,12 @@ def _corpus_texts(conversations: list[list[dict]], qa_root: Path) -> list[str]:
 def finetune(
     preset: Preset, out: Path, variant: str | None = None, dataset: str | None = None,
     weighting: str | None = None, history: int | None = None, force: bool = False,
+    blocked: bool | None = None,
 ) -> dict:  # fmt: skip
     """Stage 1: LoRA on one QA dataset (defaults: the preset's finetune config; `history` is
-    finetune.history_actions, 0 for the paper's prompt)."""
+    finetune.history_actions, 0 for the paper's prompt; `blocked` finetune.history_blocked)."""
     overrides = {"variant": variant, "dataset": dataset, "weighting": weighting,
-                 "history_actions": history}  # fmt: skip
+                 "history_actions": history, "history_blocked": blocked}  # fmt: skip
     cfg = replace(preset.finetune, **{k: v for k, v in overrides.items() if v is not None})
     check_variant(cfg.variant)
     check_training_dataset(cfg.dataset, "finetune --dataset")
@@ -135,8 +142,24 @@ def _prepare(preset: Preset, out: Path):
     cfg = preset.finetune
     samples = load_dataset(out / "qa", cfg.variant, cfg.dataset)
     check_stage1_targets(samples, cfg.dataset)
-    actions = demo_actions(sorted((out / "demos" / "clean").glob("*.jsonl")))
+    clean = sorted((out / "demos" / "clean").glob("*.jsonl"))
+    actions = demo_actions(clean, blocked_step(preset))
     return (*adapter_inputs(preset, out, samples, out / "qa", actions), samples)
+
+
+def check_history_words(tokenizer, base: Path) -> None:
+    """Refuse a base whose tokenizer lacks a word of the history line (a base built before
+    finetune.history_blocked existed reads "blocked" as <unk>)."""
+    missing = unknown_words(tokenizer, [history_text([BLOCKED], 1)])
+    if missing:
+        raise ValueError(f"{base}: its tokenizer has no token for {', '.join(missing)!s}, which "
+                         "finetune.history_blocked writes; rebuild stage 0: python -m clcot_kit "
+                         "pretrain --force")  # fmt: skip
+
+
+def blocked_step(preset: Preset) -> float | None:
+    """The forward step when the history marks blocked steps (finetune.history_blocked)."""
+    return preset.agent.forward_step if preset.finetune.history_blocked else None
 
 
 def adapter_inputs(
@@ -146,6 +169,8 @@ def adapter_inputs(
     on `samples` (frames under `qa_root`, `actions`: demo id -> its actions, the history)."""
     cfg = preset.finetune
     model, tokenizer = load_vlm(base_folder(preset, out))
+    if cfg.history_blocked:
+        check_history_words(tokenizer, base_folder(preset, out))
     added = ensure_action_tokens(model, tokenizer)
     examples = qa_examples(samples, qa_root, tokenizer, image_placeholder(model.config),
                            cfg.history_actions, actions, progress=_rank() == 0)  # fmt: skip
@@ -168,7 +193,12 @@ def train_adapter(preset: Preset, model, tokenizer, examples, folder: Path, resu
 def finetune_params(cfg) -> dict:
     """The folder fields of a stage-1 output: models/<variant>-<dataset>-<weighting>-h<k>."""
     return {"variant": cfg.variant, "dataset": cfg.dataset, "weighting": cfg.weighting,
-            "history": cfg.history_actions}  # fmt: skip
+            "history": history_field(cfg)}  # fmt: skip
+
+
+def history_field(cfg) -> int | str:
+    """The folder's history field: k, or "<k>b" when the history marks blocked steps."""
+    return f"{cfg.history_actions}b" if cfg.history_blocked else cfg.history_actions
 
 
 def finetuned_folder(preset: Preset, out: Path, **overrides) -> Path:
