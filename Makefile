@@ -48,6 +48,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/handwritten.py
 	$(PY) benchmarks/reactive_teacher.py
 	$(PY) benchmarks/policy_closed_loop.py
+	$(PY) benchmarks/chain_parse.py
 
 lab: $(STAMP)
 	$(VENV)/bin/jupyter lab notebooks/
