@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -63,10 +64,18 @@ def main() -> None:
     parser.add_argument("--per-scene", type=int, default=10, help="episodes per val scene")
     parser.add_argument("--batch", type=int, default=None, help="environments per batch")
     parser.add_argument("--no-record", action="store_true")
+    parser.add_argument(
+        "--readout",
+        default=None,
+        choices=("parse", "classify"),
+        help="policy.action_readout (default the preset's, parse)",
+    )
     parser.add_argument("--models", default="*-h*", help="a glob of model folders (default all)")
     parser.add_argument("--out", default=None, help="root of the run folder (default runs/)")
     args = parser.parse_args()
     preset = ck.get_preset("small")
+    if args.readout:
+        preset = replace(preset, policy=replace(preset.policy, action_readout=args.readout))
     out = ck.run_dir(preset, args.out)
     episodes = ps.first_per_scene(ps.study_episodes(preset, "val"), args.per_scene)
     searcher = ps.run_study(preset, episodes, ("searcher_layout",), workers=1)["searcher_layout"]
@@ -92,7 +101,8 @@ def main() -> None:
     out = out.resolve()
     root = Path(__file__).resolve().parent.parent
     where = out.relative_to(root) if out.is_relative_to(root) else out
-    stamp = machine_stamp(f"one thread, small preset, the models of {where}")
+    stamp = machine_stamp(f"one thread, small preset, the models of {where}, action readout "
+                          f"{preset.policy.action_readout}")  # fmt: skip
     publish("policy_closed_loop", "The fine-tuned policy in closed loop", stamp, rows,
             not args.no_record)  # fmt: skip
 

@@ -14,9 +14,15 @@ import torch
 from clcot_kit.core.actions import ACTION_NAMES, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
 from clcot_kit.core.config import PolicyConfig, get_preset
 from clcot_kit.training import decoding, stages
-from clcot_kit.training.chat import BLOCKED, questions
+from clcot_kit.training.chat import BLOCKED, action_token_ids, questions
 from clcot_kit.training.model import build_vlm, pixel_values
-from clcot_kit.training.policy import ChainPolicy, ChainSlots, Decision, run_batched
+from clcot_kit.training.policy import (
+    ChainPolicy,
+    ChainSlots,
+    Decision,
+    classify_action,
+    run_batched,
+)
 from clcot_kit.training.tokenizer import build_tokenizer, build_vocabulary
 
 PRESET = get_preset("tiny")
@@ -261,3 +267,21 @@ def test_the_slots_mark_a_forward_step_that_did_not_move_as_blocked():
     recorder.blocked_step = None  # a policy trained without the mark sees plain actions
     slots.act_slots(obs, [0, 1])
     assert recorder.histories[-1][0] == [MOVE_FORWARD, BLOCKED, BLOCKED, MOVE_FORWARD]
+
+
+def test_the_classify_readout_takes_the_best_action_token_and_never_falls_back(tok):
+    ids = action_token_ids(tok)
+    logits = torch.zeros((2, len(tok)))
+    logits[0, tok.convert_tokens_to_ids("maybe")] = 9.0  # the text answer would not parse
+    logits[0, ids[TURN_RIGHT]], logits[1, ids[MOVE_FORWARD]] = 2.0, 1.0
+    assert classify_action(logits, ids) == [[ids[TURN_RIGHT]], [ids[MOVE_FORWARD]]]
+    config = build_vlm(PRESET.vlm, tok).config
+    chain = ["I see a sofa on the left", "maybe", "maybe", "maybe", "explore another room"]
+    script = _script(tok, [*chain, "turn_right"])
+    policy = ChainPolicy(ScriptedModel(config, [script]), tok, "hcot", 2,
+                         PolicyConfig(action_readout="classify"))  # fmt: skip
+    out = policy.act(np.zeros((1, 64, 64, 3), np.uint8), ["sofa"], [[]])
+    assert out[0].action == TURN_RIGHT and out[0].parsed and policy.counts["unparsed"] == 0
+    with pytest.raises(ValueError, match="action_readout 'vote': allowed parse, classify"):
+        ChainPolicy(ScriptedModel(config, [script]), tok, "hcot", 2,
+                    PolicyConfig(action_readout="vote"))  # fmt: skip

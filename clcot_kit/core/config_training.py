@@ -140,6 +140,11 @@ class PolicyConfig:
     off between 64 and 128 (benchmarks/training_speed.py: ~40 env-steps/s, 16 gives a third)."""
     max_answer_tokens: int = 40
     """Longest answer of one round, tokens; a longer one is cut and counts as unparsed."""
+    action_readout: str = "parse"
+    """How the action round is read. "parse": the model writes its answer and the policy parses
+    it (the paper's: the VLM answers in text); an answer it cannot parse takes the fallback.
+    "classify": the argmax over the six action tokens' logits at the answer's first position,
+    the 6-way classification stage 1 trains (§III-D); it always gives an action."""
     fallback_action: str = "turn_left"
     """Taken when the action answer cannot be parsed: turning is safe (no collision, no wrong
     stop) and shows a new view, so a confused policy keeps searching instead of ending."""

@@ -9,7 +9,9 @@ For a batch of observations and targets, `ChainPolicy.act` runs the variant's co
 3. the next fixed question inserted as **one chunk** per row (the template's tokens between the
    end of an answer and the start of the next), one forward for the batch;
 4. after the last round, the action answer is parsed (prompts.parse_action). An answer it cannot
-   parse falls back to `PolicyConfig.fallback_action` and is counted.
+   parse falls back to `PolicyConfig.fallback_action` and is counted. With
+   `PolicyConfig.action_readout = "classify"` the action is instead the argmax over the six
+   action tokens' logits where the answer starts (the 6-way classification stage 1 trains).
 
 Rows are kept in lockstep: a row that ended its answer early feeds masked padding until the
 batch's longest answer ends (the cache never needs rows of different lengths), and positions
@@ -42,6 +44,7 @@ from clcot_kit.hcot import prompts as pr
 from clcot_kit.sim.agents import run_lockstep
 from clcot_kit.training import decoding
 from clcot_kit.training.chat import (
+    action_token_ids,
     chat_ids,
     history_codes,
     questions,
@@ -64,6 +67,10 @@ class Decision:
     conversation: list[dict]
     parsed: bool
     """False when the action answer could not be parsed (the fallback was taken)."""
+
+
+READOUTS = ("parse", "classify")
+"""PolicyConfig.action_readout's values."""
 
 
 class ChainPolicy:
@@ -89,6 +96,12 @@ class ChainPolicy:
         self.tok, self.variant = tokenizer, variant
         self.history, self.cfg = history_actions, cfg or PolicyConfig()
         self.blocked_step = blocked_step
+        if self.cfg.action_readout not in READOUTS:
+            raise ValueError(f"policy.action_readout {self.cfg.action_readout!r}: allowed "
+                             f"{', '.join(READOUTS)}")  # fmt: skip
+        self.action_ids = (
+            action_token_ids(tokenizer) if self.cfg.action_readout == "classify" else []
+        )
         config = model.config
         self.placeholder, self.side = image_placeholder(config), image_size(config)
         self.end = tokenizer.convert_tokens_to_ids(IM_END)
@@ -159,7 +172,10 @@ class ChainPolicy:
         logits = state.feed(prompts, pixel_values(frames, self.side))
         answers: list[list[list[int]]] = [[] for _ in targets]
         for r in range(n_rounds):
-            tokens, cut = self._answer(state, logits)
+            if r == n_rounds - 1 and self.cfg.action_readout == "classify":
+                tokens, cut = classify_action(logits, self.action_ids), np.zeros(len(targets), bool)
+            else:
+                tokens, cut = self._answer(state, logits)
             self.counts["cut answers"] += int(cut.sum())
             for i, t in enumerate(tokens):
                 answers[i].append(t)
@@ -210,6 +226,12 @@ class ChainPolicy:
         return Decision(
             self.fallback if action is None else action, conversation, action is not None
         )
+
+
+def classify_action(logits: torch.Tensor, action_ids: list[int]) -> list[list[int]]:
+    """Per row of `logits` (B, V), the action token with the highest logit: a one-token answer."""
+    choice = logits[:, action_ids].argmax(dim=-1)  # (B,)
+    return [[action_ids[c]] for c in choice.tolist()]
 
 
 def target_name(obs: dict) -> str:
