@@ -64,7 +64,6 @@ def main() -> None:
     rows = [("frames (of the first model's QA data)", str(len(samples)))]
     for run, model in specs:
         policy = policy_from_folder(preset, run / "models" / model, run)
-        policy.blocked_step = None  # the fixed history: four forward moves that all moved
         decisions = policy.act(frames, targets, history)
         unparsed = sum(not d.parsed for d in decisions)
         label = np.mean([d.action == s.action for d, s in zip(decisions, samples, strict=True)])
