@@ -31,6 +31,7 @@ from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
 from clcot_kit.core.actions import ACTION_NAMES  # noqa: E402
+from clcot_kit.core.config_training import ACTION_READOUTS  # noqa: E402
 from clcot_kit.demos import prior_study as ps  # noqa: E402
 from clcot_kit.training.behaviour import behaviour  # noqa: E402
 from clcot_kit.training.closed_loop import evaluate_policy, policy_from_folder  # noqa: E402
@@ -67,7 +68,7 @@ def main() -> None:
     parser.add_argument(
         "--readout",
         default=None,
-        choices=("parse", "classify"),
+        choices=ACTION_READOUTS,
         help="policy.action_readout (default the preset's, parse)",
     )
     parser.add_argument("--models", default="*-h*", help="a glob of model folders (default all)")

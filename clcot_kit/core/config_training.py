@@ -131,6 +131,10 @@ class FinetuneConfig:
     """Seed of the data order, the LoRA initialisation and dropout."""
 
 
+ACTION_READOUTS = ("parse", "classify")
+"""PolicyConfig.action_readout's values."""
+
+
 @dataclass(frozen=True)
 class PolicyConfig:
     """The multi-turn policy: the fine-tuned model answers the rounds, then the action."""

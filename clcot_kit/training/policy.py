@@ -39,7 +39,7 @@ from transformers import PreTrainedTokenizerBase
 
 from clcot_kit.core import layout
 from clcot_kit.core.actions import ACTION_NAMES
-from clcot_kit.core.config_training import PolicyConfig
+from clcot_kit.core.config_training import ACTION_READOUTS, PolicyConfig
 from clcot_kit.hcot import prompts as pr
 from clcot_kit.sim.agents import run_lockstep
 from clcot_kit.training import decoding
@@ -69,10 +69,6 @@ class Decision:
     """False when the action answer could not be parsed (the fallback was taken)."""
 
 
-READOUTS = ("parse", "classify")
-"""PolicyConfig.action_readout's values."""
-
-
 class ChainPolicy:
     """Batched multi-turn decoding of a variant's chain (see the module docstring).
 
@@ -96,9 +92,9 @@ class ChainPolicy:
         self.tok, self.variant = tokenizer, variant
         self.history, self.cfg = history_actions, cfg or PolicyConfig()
         self.blocked_step = blocked_step
-        if self.cfg.action_readout not in READOUTS:
+        if self.cfg.action_readout not in ACTION_READOUTS:
             raise ValueError(f"policy.action_readout {self.cfg.action_readout!r}: allowed "
-                             f"{', '.join(READOUTS)}")  # fmt: skip
+                             f"{', '.join(ACTION_READOUTS)}")  # fmt: skip
         self.action_ids = (
             action_token_ids(tokenizer) if self.cfg.action_readout == "classify" else []
         )
