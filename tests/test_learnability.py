@@ -3,6 +3,7 @@
 A label that is a function of the previous action must be learned by the +actions model and not
 by the frame-only one; history is padded at the episode start; the closed-loop wrapper feeds the
 model what the table would, from the observation only; the same seed gives the same predictions.
+A label that is a function of depth is learned only with the depth channel.
 """
 
 from __future__ import annotations
@@ -267,3 +268,76 @@ def test_lockstep_closed_loop_gives_what_run_episodes_gives():
     one_by_one = outcome_records(run_episodes(env, policy, episodes, progress=False))
     lockstep = lm.closed_loop(preset, policy, episodes, n_envs=2)
     assert lockstep == one_by_one and [r["steps"] for r in lockstep] == [12] * 3
+
+
+def test_observed_frames_add_depth_as_a_byte_of_the_block_mean():
+    rng = np.random.default_rng(2)
+    obs = [
+        {"rgb": rng.integers(0, 256, (32, 32, 3), dtype=np.uint8),
+         "depth": rng.uniform(0.5, 6.0, (32, 32, 1)).astype(np.float32)}
+        for _ in range(2)
+    ]  # fmt: skip
+    rgb_only = lb.observed_frames(obs, SIZE, depth=False)
+    both = lb.observed_frames(obs, SIZE, depth=True)
+    assert rgb_only.shape == (2, 3, SIZE, SIZE) and both.shape == (2, 4, SIZE, SIZE)
+    np.testing.assert_array_equal(both[:, :3], rgb_only)
+    mean = np.stack([o["depth"][..., 0] for o in obs]).reshape(2, SIZE, 4, SIZE, 4).mean((2, 4))
+    want = np.rint(np.clip(mean / lb.DEPTH_RANGE, 0, 1) * 255)
+    assert np.abs(both[:, 3].astype(int) - want).max() <= 1  # float32 sums against float64
+
+
+def depth_table(n: int = 600, seed: int = 0) -> lb.StudyTable:
+    """Noise colour; the label is forward when the frame's depth is far, turn_left when near."""
+    table = synthetic_table(n, seed)
+    rng = np.random.default_rng(seed + 1)
+    near = rng.random(n + 1) < 0.5
+    depth = np.where(near, 20, 200)[:, None, None, None] + rng.integers(
+        0, 30, (n + 1, 1, SIZE, SIZE)
+    )
+    frames = np.concatenate([table.frames, depth.astype(np.uint8)], axis=1)
+    frames[-1] = 0
+    labels = np.where(near[:n], TURN_LEFT, MOVE_FORWARD)
+    return replace(table, frames=frames, labels=labels)
+
+
+def test_a_depth_rule_is_learned_with_depth_and_not_from_colour():
+    table = depth_table()
+    train, held = lb.split_by_scene(table, lb.held_out_scenes(table.scenes, 2))
+    accuracy = {}
+    for inputs in (lm.InputSet("frame"), lm.InputSet("frame+depth", depth=True)):
+        model = lm.fit(table, train, inputs, FAST)
+        pred = lm.predict(model, table, held).argmax(1)
+        accuracy[inputs.name] = float(np.mean(pred == table.labels[held]))
+    assert accuracy["frame+depth"] > 0.95
+    assert accuracy["frame"] < 0.65
+
+
+def test_a_depth_input_set_on_an_rgb_table_is_refused_by_name():
+    model = lm.fit(depth_table(60), np.arange(60), lm.InputSet("d", depth=True), FAST)
+    with pytest.raises(ValueError, match="reads depth.*3 channels.*depth=True"):
+        lm.predict(model, synthetic_table(60), np.arange(10))
+
+
+def test_a_depth_policy_reads_depth_and_feeds_what_the_table_would():
+    inputs = lm.InputSet("+frames+depth", k_frames=1, depth=True)
+    torch.manual_seed(0)
+    model = lm.Classifier(lm.LearnabilityNet(inputs, SIZE).eval(), inputs, SIZE, 0)
+    seen: list[dict] = []
+    model.net.register_forward_pre_hook(lambda _m, args: seen.append(args[0]))
+    policy = lm.ClassifierPolicy(model)
+    assert set(policy.reads) == {"rgb", "depth", "objectgoal"}
+    rng = np.random.default_rng(3)
+    obs_list = [
+        _Watched({"rgb": rng.integers(0, 256, (4 * SIZE, 4 * SIZE, 3), dtype=np.uint8),
+                  "depth": rng.uniform(0.5, 5.0, (4 * SIZE, 4 * SIZE, 1)).astype(np.float32),
+                  "gps": None, "compass": None, "objectgoal": np.array([3], np.int64)})
+        for _ in range(2)
+    ]  # fmt: skip
+    policy.reset(None)
+    for o in obs_list:
+        policy.act(o, _Untouchable())
+    assert all(o.read <= set(policy.reads) for o in obs_list)
+    now = lb.observed_frames(obs_list, SIZE, depth=True)
+    want = lm.encode(now[[1, 0]][None], np.array([3]), np.zeros((1, 0), np.int64), None)
+    assert seen[1]["frames"].shape == (1, 8, SIZE, SIZE)
+    assert torch.equal(seen[1]["frames"], want["frames"])

@@ -114,6 +114,22 @@ class ReactiveDemonstrator:
         self.pitch += {LOOK_UP: 1, LOOK_DOWN: -1}.get(action, 0)
         return action
 
+    def took(self, action: int) -> None:
+        """Shadowing another agent (DAgger): `action`, taken instead of the one `act` just
+        proposed, becomes its last action, so its next decision (was the step blocked, which way
+        it last turned, how far it is tilted) follows what the env really did. A detour it had
+        planned is dropped when the taken action leaves it."""
+        proposed = self.actions[-1]
+        if action == proposed:
+            return
+        tilt = {LOOK_UP: 1, LOOK_DOWN: -1}
+        self.actions[-1] = action
+        agent = self.env.preset.agent
+        limit = round(agent.max_pitch / agent.pitch_step)  # the env clamps the camera's tilt
+        self.pitch = int(np.clip(self.pitch + tilt.get(action, 0) - tilt.get(proposed, 0),
+                                 -limit, limit))  # fmt: skip
+        self.detour.clear()
+
     # ---- the decision --------------------------------------------------------------------------
     def _decide(self, depth: np.ndarray) -> int:
         mask = np.isin(self.env.frame.instance, self.targets)

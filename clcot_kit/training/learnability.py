@@ -34,6 +34,7 @@ import numpy as np
 
 from clcot_kit.core import layout
 from clcot_kit.core.actions import ACTION_NAMES, MOVE_FORWARD, N_ACTIONS
+from clcot_kit.core.config import CameraConfig
 from clcot_kit.core.io import write_atomic
 from clcot_kit.demos.files import DemoSet
 from clcot_kit.hcot.qa import Sample, load_dataset
@@ -54,7 +55,8 @@ class StudyTable:
     """One row per annotated sample; `frames` is shared, rows index into it."""
 
     frames: np.ndarray
-    """(M + 1, 3, S, S) uint8: every step's downsampled frame; the last row is the black pad."""
+    """(M + 1, C, S, S) uint8: every step's downsampled frame (C = 3, RGB; or 4, RGB and depth,
+    `observed_frames`); the last row is the black pad."""
     frame_index: np.ndarray
     """(N, 1 + K_MAX) int64: row of `frames` at step, step-1, ..., step-K_MAX (pad row before 0)."""
     prev_actions: np.ndarray
@@ -108,6 +110,24 @@ def downsample(rgb: np.ndarray, size: int = DEFAULT_SIZE) -> np.ndarray:
         raise ValueError(f"frame {h}x{w} is not a multiple of {size}")
     x = np.moveaxis(rgb, -1, -3).astype(np.float32)
     return np.rint(_block_mean(h, size) @ x @ _block_mean(w, size).T).astype(np.uint8)
+
+
+DEPTH_RANGE = CameraConfig.max_depth
+"""Depth as a byte is depth / DEPTH_RANGE * 255, clipped (5 m, the camera's default range)."""
+
+
+def observed_frames(observations: list[dict], size: int, depth: bool) -> np.ndarray:
+    """(B, 3 or 4, size, size) uint8 of observations: the downsampled `rgb`, and with `depth`
+    a fourth channel, the block-mean depth as a byte (`DEPTH_RANGE`). The table's rows and the
+    closed-loop policy both come through here (through `downsample` for the colour)."""
+    rgb = downsample(np.stack([o["rgb"] for o in observations]), size)
+    if not depth:
+        return rgb
+    metres = np.moveaxis(np.stack([o["depth"] for o in observations]), -1, -3)  # (B, 1, H, W)
+    h, w = metres.shape[-2:]
+    mean = _block_mean(h, size) @ metres.astype(np.float32) @ _block_mean(w, size).T
+    byte = np.rint(np.clip(mean / DEPTH_RANGE, 0.0, 1.0) * 255).astype(np.uint8)
+    return np.concatenate([rgb, byte], axis=1)
 
 
 @functools.lru_cache(maxsize=8)

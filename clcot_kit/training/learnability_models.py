@@ -35,11 +35,11 @@ from clcot_kit.core.io import write_atomic
 from clcot_kit.core.records import EpisodeRecord
 from clcot_kit.sim.agents import outcome_records, run_lockstep
 from clcot_kit.sim.env import ObjectNavEnv
-from clcot_kit.training.learnability import NONE, LookupBaseline, StudyTable, downsample
+from clcot_kit.training.learnability import NONE, LookupBaseline, StudyTable, observed_frames
 
 OBS_KEYS = ("rgb", "objectgoal")
 """The observation keys a classifier policy reads (a subset of rgb, depth, gps, compass,
-objectgoal)."""
+objectgoal); an input set with `depth` reads `depth` too (`ClassifierPolicy.reads`)."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,16 @@ class InputSet:
     """The current frame."""
     target: bool = True
     """The target category."""
+    depth: bool = False
+    """Each frame's depth as a fourth channel (`learnability.observed_frames`); needs a table
+    whose frames have it. The reactive demonstrator turns 0.6 m before an obstacle, and a wall
+    nearer than ~1.5 m hides the floor at its foot from the camera: in RGB alone, a wall at
+    0.3 m and one at 1.4 m can look alike."""
+
+    @property
+    def channels(self) -> int:
+        """Image channels per frame."""
+        return 4 if self.depth else 3
 
 
 INPUT_SETS = (
@@ -93,7 +103,7 @@ class LearnabilityNet(nn.Module):
         super().__init__()
         self.inputs, width = inputs, 0
         if inputs.frame:
-            channels = 3 * (1 + inputs.k_frames)
+            channels = inputs.channels * (1 + inputs.k_frames)
             self.cnn = nn.Sequential(
                 nn.Conv2d(channels, 32, 3, 2, 1), nn.ReLU(),
                 nn.Conv2d(32, 64, 3, 2, 1), nn.ReLU(),
@@ -149,7 +159,12 @@ def table_batch(
     table: StudyTable, rows: np.ndarray, inputs: InputSet, bags: np.ndarray | None
 ) -> dict[str, torch.Tensor]:
     """The model inputs of some table rows (`bags`: the table's chain_bags(), or None)."""
-    frames = table.frames[table.frame_index[rows, : 1 + inputs.k_frames]]
+    if table.frames.shape[1] < inputs.channels:
+        raise ValueError(
+            f"input set {inputs.name!r} reads depth, but the table's frames have "
+            f"{table.frames.shape[1]} channels (RGB only): build the table with depth=True"
+        )
+    frames = table.frames[table.frame_index[rows, : 1 + inputs.k_frames], : inputs.channels]
     chain = bags[rows] if inputs.chain else None
     return encode(frames, table.targets[rows], table.prev_actions[rows, : inputs.k_actions], chain)
 
@@ -284,7 +299,8 @@ class ClassifierPolicy(SlotPolicy):
     """A trained classifier acting in the env, on its own history of actions and frames.
 
     At the start of an episode the history is padded as in training (the `NONE` action, black
-    frames). Reads `obs["rgb"]` and `obs["objectgoal"]` only; never `info`. Greedy (argmax)."""
+    frames). Reads `obs["rgb"]` and `obs["objectgoal"]` only, and `obs["depth"]` for an input
+    set with `depth` (`reads`); never `info`. Greedy (argmax)."""
 
     def __init__(self, model: Classifier, name: str | None = None) -> None:
         if model.inputs.chain:
@@ -293,6 +309,7 @@ class ClassifierPolicy(SlotPolicy):
                 "annotator, which reads the simulator"
             )
         self.model, self.name = model, name or model.inputs.name
+        self.reads = (*OBS_KEYS, "depth") if model.inputs.depth else OBS_KEYS
 
     def fresh(self) -> tuple[deque, deque]:
         """(previous frames, previous actions), most recent first."""
@@ -301,7 +318,7 @@ class ClassifierPolicy(SlotPolicy):
 
     def act_slots(self, observations: list[dict], slots: list[int]) -> list[int]:
         inputs = self.model.inputs
-        now = downsample(np.stack([o["rgb"] for o in observations]), self.model.size)
+        now = observed_frames(observations, self.model.size, inputs.depth)
         black = np.zeros_like(now[0])
         frames, actions = [], []
         for frame, slot in zip(now, slots, strict=True):

@@ -32,19 +32,21 @@ from clcot_kit.training.learnability import (
     DEFAULT_SIZE,
     StudyTable,
     assemble,
-    downsample,
     frame_history,
     history,
+    observed_frames,
 )
 
 
 def play(
     preset: Preset, episodes: Sequence[EpisodeRecord], split: str,
     config: ReactiveConfig | None = None, size: int = DEFAULT_SIZE, progress: bool = True,
+    depth: bool = False,
 ) -> tuple[list[np.ndarray], list[list[int]], list[dict]]:  # fmt: skip
     """The demonstrator on each episode under the task's step limit: per episode its frames
-    (steps, 3, S, S) uint8 (the frame each action was chosen on), its actions, and the outcome
-    records (`metrics.summarize`'s input)."""
+    (steps, C, S, S) uint8 (the frame each action was chosen on; C = 4 with `depth`, see
+    `learnability.observed_frames`), its actions, and the outcome records
+    (`metrics.summarize`'s input)."""
     env = ObjectNavEnv(preset, split=split)
     agent = ReactiveDemonstrator(config)
     frames, actions, trajectories = [], [], []
@@ -53,7 +55,7 @@ def play(
         agent.reset(episode, env)
         seen, done = [], False
         while not done:
-            seen.append(downsample(obs["rgb"], size))
+            seen.append(observed_frames([obs], size, depth)[0])
             obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
             done = terminated or truncated
         frames.append(np.stack(seen))
@@ -63,17 +65,21 @@ def play(
 
 
 def teacher_table(
-    episodes: Sequence[EpisodeRecord], frames: list[np.ndarray], actions: list[list[int]]
-) -> StudyTable:
-    """The study table of played episodes: one row per step, labelled with the action taken."""
-    size = frames[0].shape[-1] if frames else DEFAULT_SIZE
-    pad_row = np.zeros((1, 3, size, size), np.uint8)
+    episodes: Sequence[EpisodeRecord], frames: list[np.ndarray], actions: list[list[int]],
+    labels: list[list[int]] | None = None,
+) -> StudyTable:  # fmt: skip
+    """The study table of played episodes: one row per step, its history the actions taken, its
+    label the action taken (or, given `labels`, the demonstrator's for that step: DAgger's rows,
+    where a learner acted and the demonstrator only said what it would have done)."""
+    labels = actions if labels is None else labels
+    channels, size = frames[0].shape[1:3] if frames else (3, DEFAULT_SIZE)
+    pad_row = np.zeros((1, channels, size, size), np.uint8)
     stacked = np.concatenate([*frames, pad_row]) if frames else pad_row
     pad = len(stacked) - 1
     rows: dict[str, list] = {k: [] for k in ("fi", "pa", "t", "y", "sc", "d", "st")}
     offset = 0
-    for episode, acts in zip(episodes, actions, strict=True):
-        for step, action in enumerate(acts):
+    for episode, acts, said in zip(episodes, actions, labels, strict=True):
+        for step, action in enumerate(said):
             rows["fi"].append(frame_history(offset, step, pad))
             rows["pa"].append(history(acts, step))
             rows["t"].append(layout.category_id(episode.object_category))

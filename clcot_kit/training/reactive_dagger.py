@@ -1,0 +1,161 @@
+"""DAgger on the reactive demonstrator (issue 12, §0): does on-policy data make imitation navigate?
+
+Why: every classifier trained on the reactive demonstrator's own steps scores 0 SR in closed loop
+on `small`, with ~99% of its forward moves blocked (RESULTS.md, "A demonstrator whose reason the
+policy can see"), though offline it matches the demonstrator on 0.79 of held-out steps. The
+demonstrator turns 0.6 m before a wall, so a learner that drifts closer sees frames and
+histories no row taught it: the compounding error of behaviour cloning. DAgger (Ross, Gordon and
+Bagnell, 2011) plays the learner, asks the demonstrator, shadowing it, what it would have done
+at each state the learner reached, adds those rows to the table and trains again.
+
+- `shadow_play`: the learner acts; at each step the demonstrator is shown the same observation,
+  says its action (the label) and is then told what was taken (`ReactiveDemonstrator.took`), so
+  its next decision reads the state the learner made.
+- `dagger`: round 0 is behaviour cloning on the demonstrator's own episodes; each later round
+  plays the last classifier on the same training episodes (the learner alone: DAgger's mixing
+  weight beta is 0 after round 0, the variant its paper reports works best in practice), adds
+  the rows, and trains a new classifier from scratch on all of them.
+- `play_learner`: a classifier on val episodes in lockstep, with its trajectories, so that the
+  share of blocked forward moves can be read from its poses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from clcot_kit.core.actions import MOVE_FORWARD
+from clcot_kit.core.config import Preset
+from clcot_kit.core.records import EpisodeRecord, Trajectory
+from clcot_kit.demos.reactive import ReactiveConfig, ReactiveDemonstrator
+from clcot_kit.sim.agents import outcome_records, run_lockstep
+from clcot_kit.sim.env import ObjectNavEnv
+from clcot_kit.training.learnability import DEFAULT_SIZE, observed_frames
+from clcot_kit.training.learnability_models import (
+    Classifier,
+    ClassifierPolicy,
+    InputSet,
+    TrainConfig,
+    _OneThread,
+    fit,
+)
+from clcot_kit.training.reactive_study import play, teacher_table
+
+
+@dataclass
+class DaggerRound:
+    """One round: the classifier trained on every row so far, and how its rows were collected."""
+
+    model: Classifier
+    rows: int
+    """Table rows the classifier was trained on (all rounds so far)."""
+    collector_sr: float
+    """SR on the training episodes of the policy that collected this round's new rows (the
+    demonstrator in round 0, the previous round's classifier after it)."""
+    agreement: float
+    """Share of the collector's steps where it took the demonstrator's action (1 in round 0)."""
+
+
+@dataclass
+class ShadowPlay:
+    """What `shadow_play` returns, one entry per episode."""
+
+    frames: list[np.ndarray]
+    """(steps, 3, S, S) uint8: the frame each action was chosen on."""
+    taken: list[list[int]]
+    """The learner's actions (the rows' history)."""
+    said: list[list[int]]
+    """The demonstrator's action at each of those steps (the rows' label)."""
+    records: list[dict]
+    """Outcome records of the learner's episodes."""
+
+
+def shadow_play(
+    preset: Preset, episodes: Sequence[EpisodeRecord], split: str, learner: ClassifierPolicy,
+    config: ReactiveConfig | None = None, size: int = DEFAULT_SIZE, progress: bool = True,
+) -> ShadowPlay:  # fmt: skip
+    """The learner plays each episode under the task's step limit, the demonstrator shadowing
+    (frames with depth when the learner reads it)."""
+    depth = "depth" in getattr(learner, "reads", ())
+    env = ObjectNavEnv(preset, split=split)
+    teacher = ReactiveDemonstrator(config)
+    out = ShadowPlay([], [], [], [])
+    with _OneThread():
+        for episode in tqdm(episodes, desc=f"dagger {learner.name}", disable=not progress):
+            obs, info = env.reset(options={"episode": episode})
+            teacher.reset(episode, env)
+            learner.reset(episode)
+            seen, taken, said, done = [], [], [], False
+            while not done:
+                seen.append(observed_frames([obs], size, depth)[0])
+                said.append(teacher.act(obs, info))
+                taken.append(learner.act(obs, info))
+                teacher.took(taken[-1])
+                obs, _, terminated, truncated, info = env.step(taken[-1])
+                done = terminated or truncated
+            out.frames.append(np.stack(seen))
+            out.taken.append(taken)
+            out.said.append(said)
+            out.records.extend(outcome_records([env.trajectory]))
+    return out
+
+
+def dagger(
+    preset: Preset, episodes: Sequence[EpisodeRecord], inputs: InputSet, rounds: int,
+    cfg: TrainConfig | None = None, config: ReactiveConfig | None = None,
+    size: int = DEFAULT_SIZE, progress: bool = True, split: str = "train",
+) -> list[DaggerRound]:  # fmt: skip
+    """Round 0 (behaviour cloning) and `rounds` DAgger rounds on the `split`'s `episodes`
+    (`cfg`: how each round's classifier is trained; the study's `TrainConfig()` by default)."""
+    cfg = cfg or TrainConfig()
+    frames, actions, records = play(preset, episodes, split, config, size, progress, inputs.depth)
+    played = list(episodes)
+    taken, said = list(actions), list(actions)
+    collector_sr, agreement = _success(records), 1.0
+    out: list[DaggerRound] = []
+    for round_ in range(rounds + 1):
+        table = teacher_table(played, frames, taken, said)
+        model = fit(table, np.arange(len(table)), inputs, cfg)
+        out.append(DaggerRound(model, len(table), collector_sr, agreement))
+        if round_ == rounds:
+            break
+        learner = ClassifierPolicy(model, f"round {round_}")
+        new = shadow_play(preset, episodes, split, learner, config, size, progress)
+        played += list(episodes)
+        frames, taken, said = frames + new.frames, taken + new.taken, said + new.said
+        collector_sr = _success(new.records)
+        agreement = float(np.mean(np.concatenate(new.taken) == np.concatenate(new.said)))
+    return out
+
+
+def play_learner(
+    preset: Preset, model: Classifier, episodes: Sequence[EpisodeRecord], name: str,
+    n_envs: int = 32,
+) -> list[Trajectory]:  # fmt: skip
+    """A classifier on the val `episodes`, in lockstep (`learnability_models.closed_loop`, but
+    returning the trajectories)."""
+    with _OneThread():
+        return run_lockstep(
+            lambda: ObjectNavEnv(preset, split="val"), ClassifierPolicy(model, name), episodes,
+            n_envs, progress=False, desc=name,
+        )  # fmt: skip
+
+
+def blocked_share(trajectories: Sequence[Trajectory]) -> float:
+    """Share of all move_forward actions that left the agent where it was (read from the poses;
+    `behaviour.behaviour` gives the same figure with a replay)."""
+    blocked = forward = 0
+    for t in trajectories:
+        poses = np.asarray(t.poses, dtype=float).reshape(-1, 4)
+        moved = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) > 1e-6
+        is_forward = np.asarray(t.actions, int) == MOVE_FORWARD
+        blocked += int((~moved[is_forward]).sum())
+        forward += int(is_forward.sum())
+    return blocked / forward if forward else float("nan")
+
+
+def _success(records: list[dict]) -> float:
+    return float(np.mean([r["success"] for r in records])) if records else float("nan")
