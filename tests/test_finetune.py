@@ -192,3 +192,30 @@ def test_a_base_whose_tokenizer_splits_the_actions_gets_them_added(root, tmp_pat
     ids_t = torch.tensor([ids])
     with torch.no_grad():
         assert torch.equal(model(input_ids=ids_t).logits, again(input_ids=ids_t).logits)
+
+
+def test_sample_chains_write_the_history_as_the_policy_was_trained_to_read_it(root):
+    """notebook 05's chains before and after: a policy trained with the blocked mark is shown
+    the demonstrator's history with its blocked steps marked, one trained without it is not."""
+    from clcot_kit.training.chat import BLOCKED
+    from clcot_kit.training.closed_loop import sample_chains
+    from clcot_kit.training.examples import previous_actions
+
+    class Recorder:
+        def __init__(self, blocked_step):
+            self.blocked_step = blocked_step
+
+        def act(self, frames, targets, histories):
+            self.histories = histories
+            return []
+
+    samples = load_dataset(root / "qa", "hcot", "hd70k")
+    samples = [s for s in samples if int(s.provenance["step"]) > 3][:6]
+    clean = sorted((root / "demos" / "clean").glob("*.jsonl"))
+    plain, marked = Recorder(None), Recorder(10.0)  # 10 m: every forward counts as blocked
+    for policy in (plain, marked):
+        sample_chains(policy, samples, root / "qa", clean)
+        actions = demo_actions(clean, policy.blocked_step)
+        assert policy.histories == [previous_actions(s, actions) for s in samples]
+    assert not any(BLOCKED in h for h in plain.histories)
+    assert any(BLOCKED in h for h in marked.histories)

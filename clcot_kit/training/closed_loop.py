@@ -18,14 +18,14 @@ from clcot_kit.sim import metrics
 from clcot_kit.sim.agents import outcome_records
 from clcot_kit.sim.env import ObjectNavEnv
 from clcot_kit.training.policy import ChainPolicy, run_batched
-from clcot_kit.training.stages import load_finetuned
+from clcot_kit.training.stages import blocked_step, load_finetuned
 
 
 def policy_from_folder(preset: Preset, folder: str | Path, run: Path | None = None) -> ChainPolicy:
     """The ChainPolicy of a stage-1 output folder, with the variant and history it was
     trained with."""
     model, tokenizer, cfg = load_finetuned(folder, run)
-    step = preset.agent.forward_step if cfg.get("history_blocked", False) else None
+    step = blocked_step(preset, cfg.get("history_blocked", False))
     return ChainPolicy(
         model, tokenizer, cfg["variant"], cfg["history_actions"], preset.policy, blocked_step=step
     )
@@ -56,12 +56,17 @@ def evaluate_policy(
     }
 
 
-def sample_chains(policy: ChainPolicy, samples: list, qa_root: Path, actions: dict) -> list:
+def sample_chains(
+    policy: ChainPolicy, samples: list, qa_root: Path, clean_files: list[Path]
+) -> list:
     """The policy's own conversation on each QA sample's frame, with the demonstrator's history
-    (what it would answer where the annotator answered): Decisions, in sample order."""
+    from its cleaned demonstration files (`clean_files`), written as the policy was trained to
+    read it (blocked steps marked or not): what it would answer where the annotator answered.
+    Decisions, in sample order."""
     from clcot_kit.training.collate import read_image
-    from clcot_kit.training.examples import previous_actions
+    from clcot_kit.training.examples import demo_actions, previous_actions
 
+    actions = demo_actions(clean_files, policy.blocked_step)
     frames = np.stack([read_image(Path(qa_root) / s.image) for s in samples])
     histories = [previous_actions(s, actions) for s in samples]
     return policy.act(frames, [s.target for s in samples], histories)

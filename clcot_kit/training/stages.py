@@ -157,9 +157,11 @@ def check_history_words(tokenizer, base: Path) -> None:
                          "pretrain --force")  # fmt: skip
 
 
-def blocked_step(preset: Preset) -> float | None:
-    """The forward step when the history marks blocked steps (finetune.history_blocked)."""
-    return preset.agent.forward_step if preset.finetune.history_blocked else None
+def blocked_step(preset: Preset, history_blocked: bool | None = None) -> float | None:
+    """The forward step when the history marks blocked steps, else None: `history_blocked` as
+    a model was trained (its saved finetune config), or by default the preset's."""
+    marked = preset.finetune.history_blocked if history_blocked is None else history_blocked
+    return preset.agent.forward_step if marked else None
 
 
 def adapter_inputs(
