@@ -28,14 +28,11 @@ from dataclasses import replace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-from reactive_teacher import INPUT_SETS, outcome_rows  # noqa: E402
+from reactive_teacher import INPUT_SETS, cell, outcome_rows  # noqa: E402
 from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
-from clcot_kit.core.actions import N_ACTIONS  # noqa: E402
 from clcot_kit.demos import prior_study as ps  # noqa: E402
-from clcot_kit.sim.agents import outcome_records  # noqa: E402
 from clcot_kit.sim.metrics import summarize  # noqa: E402
 from clcot_kit.training import learnability as lb  # noqa: E402
 from clcot_kit.training import learnability_models as lm  # noqa: E402
@@ -45,19 +42,20 @@ from clcot_kit.training import reactive_study as rs  # noqa: E402
 
 def round_rows(preset, result: rd.DaggerRound, name: str, val_eps, base_sr: float) -> list:
     """A round's collection figures, then its classifier's closed loop on val."""
-    rows = [(f"{name}: rows trained on; train s", f"{result.rows:,}; "
-             f"{result.model.train_seconds:.0f}"),
-            (f"{name}: collector's train SR (%); its steps = demonstrator's",
-             f"{100 * result.collector_sr:.1f}; {result.agreement:.3f}")]  # fmt: skip
-    trajectories = rd.play_learner(preset, result.model, val_eps, name)
-    rows += outcome_rows(f"{name} closed loop", outcome_records(trajectories), base_sr, preset)
-    actions = np.concatenate([np.asarray(t.actions, int) for t in trajectories])
-    shares = np.bincount(actions, minlength=N_ACTIONS) / len(actions)
-    rows += [(f"{name} closed loop: action shares stop / forward / left / right / up / down",
-              " / ".join(f"{s:.3f}" for s in shares)),
-             (f"{name} closed loop: forward moves blocked",
-              f"{rd.blocked_share(trajectories):.2f}")]  # fmt: skip
-    return rows
+    score = rd.score_round(preset, result, val_eps, name)
+    sr, spl = score.summary.metrics["success"], score.summary.metrics["spl"]
+    return [
+        (f"{name}: rows trained on; train s", f"{result.rows:,}; {result.model.train_seconds:.0f}"),
+        (f"{name}: collector's train SR (%); its steps = demonstrator's",
+         f"{100 * result.collector_sr:.1f}; {result.agreement:.3f}"),
+        (f"{name} closed loop: SR / SPL (%) [95%]", f"{cell(sr)} / {cell(spl)}"),
+        (f"{name} closed loop: SR / searcher SR", f"{sr.mean / base_sr:.2f}"),
+        (f"{name} closed loop: episodes ended by a stop, mean steps",
+         f"{100 * score.stopped:.1f}%, {score.mean_steps:.0f}"),
+        (f"{name} closed loop: action shares stop / forward / left / right / up / down",
+         " / ".join(f"{v:.3f}" for v in score.action_shares)),
+        (f"{name} closed loop: forward moves blocked", f"{score.blocked:.2f}"),
+    ]  # fmt: skip
 
 
 def input_sets(which: str) -> list[lm.InputSet]:
@@ -93,7 +91,7 @@ def main() -> None:
         for index, result in enumerate(rd.dagger(preset, train_eps, inputs, args.rounds, cfg)):
             name = f"{inputs.name}, round {index}"
             rows += round_rows(preset, result, name, val_eps, base_sr)
-            print(*rows[-8:], sep="\n", flush=True)
+            print(*rows[-7:], sep="\n", flush=True)
     rows.append(("wall time, s", f"{time.perf_counter() - start:.0f}"))
     stamp = machine_stamp(
         f"preset small, seed {preset.seed}, 1 thread, frames "

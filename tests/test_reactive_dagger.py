@@ -122,3 +122,19 @@ def test_rounds_add_the_learners_steps_labelled_by_the_demonstrator(episodes):
 
 def torch_equal(x, y) -> bool:
     return bool((x == y).all())
+
+
+def test_a_rounds_score_is_its_closed_loop_and_plots(episodes):
+    rounds = rd.dagger(PRESET, episodes, INPUTS, 0, FAST, size=16, progress=False, split="val")
+    score = rd.score_round(PRESET, rounds[0], episodes, "round 0")
+    trajectories = rd.play_learner(PRESET, rounds[0].model, episodes, "round 0")
+    steps = [len(t.actions) for t in trajectories]
+    assert score.blocked == rd.blocked_share(trajectories)
+    assert score.mean_steps == np.mean(steps)
+    assert score.stopped == np.mean([s < PRESET.task.max_steps for s in steps])
+    assert score.action_shares.sum() == pytest.approx(1.0)
+    wins = [t.outcome["success"] for t in trajectories]
+    assert score.summary.metrics["success"].mean == pytest.approx(np.mean(wins))
+    fig = rd.plot_rounds({"rgb": [score, score]}, ceiling=0.5)
+    assert len(fig.axes) == 2
+    assert len(fig.axes[1].lines[0].get_xdata()) == 2

@@ -15,8 +15,9 @@ at each state the learner reached, adds those rows to the table and trains again
   plays the last classifier on the same training episodes (the learner alone: DAgger's mixing
   weight beta is 0 after round 0, the variant its paper reports works best in practice), adds
   the rows, and trains a new classifier from scratch on all of them.
-- `play_learner`: a classifier on val episodes in lockstep, with its trajectories, so that the
-  share of blocked forward moves can be read from its poses.
+- `score_round`: a round's classifier on val episodes in lockstep (`play_learner`): SR and SPL,
+  its action shares, and the share of its forward moves that were blocked (read from its poses);
+  `plot_rounds` draws them against the round.
 """
 
 from __future__ import annotations
@@ -25,14 +26,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from matplotlib.figure import Figure
 from tqdm.auto import tqdm
 
-from clcot_kit.core.actions import MOVE_FORWARD
+from clcot_kit.core.actions import MOVE_FORWARD, N_ACTIONS
 from clcot_kit.core.config import Preset
 from clcot_kit.core.records import EpisodeRecord, Trajectory
 from clcot_kit.demos.reactive import ReactiveConfig, ReactiveDemonstrator
 from clcot_kit.sim.agents import outcome_records, run_lockstep
 from clcot_kit.sim.env import ObjectNavEnv
+from clcot_kit.sim.metrics import Summary, summarize
 from clcot_kit.training.learnability import DEFAULT_SIZE, observed_frames
 from clcot_kit.training.learnability_models import (
     Classifier,
@@ -142,6 +145,61 @@ def play_learner(
             lambda: ObjectNavEnv(preset, split="val"), ClassifierPolicy(model, name), episodes,
             n_envs, progress=False, desc=name,
         )  # fmt: skip
+
+
+@dataclass
+class RoundScore:
+    """One round's classifier in closed loop on val episodes."""
+
+    summary: Summary
+    """SR and SPL with 95% bootstrap intervals (`metrics.summarize`)."""
+    action_shares: np.ndarray
+    """(6,) share of each action over all steps."""
+    blocked: float
+    """Share of its forward moves that were blocked (`blocked_share`)."""
+    stopped: float
+    """Share of episodes a stop ended (the others reached the task's step limit)."""
+    mean_steps: float
+
+
+def score_round(
+    preset: Preset, result: DaggerRound, episodes: Sequence[EpisodeRecord], name: str
+) -> RoundScore:
+    """Play a round's classifier on the val `episodes` and score it."""
+    trajectories = play_learner(preset, result.model, episodes, name)
+    actions = np.concatenate([np.asarray(t.actions, int) for t in trajectories])
+    steps = np.array([len(t.actions) for t in trajectories])
+    return RoundScore(
+        summarize(outcome_records(trajectories), ("success", "spl"), seed=preset.seed),
+        np.bincount(actions, minlength=N_ACTIONS) / len(actions),
+        blocked_share(trajectories),
+        float(np.mean(steps < preset.task.max_steps)),
+        float(steps.mean()),
+    )
+
+
+def plot_rounds(scores: dict[str, list[RoundScore]], ceiling: float | None = None) -> Figure:
+    """SR (with its interval) and the blocked share of forward moves against the round, one line
+    per input set (`scores`: name -> its rounds' scores); `ceiling`: the demonstrator's SR."""
+    fig = Figure(figsize=(9, 3.2))
+    left, right = fig.subplots(1, 2)
+    for name, rounds in scores.items():
+        x = np.arange(len(rounds))
+        sr = [r.summary.metrics["success"] for r in rounds]
+        left.errorbar(x, [100 * m.mean for m in sr], capsize=3, label=name, marker="o",
+                      yerr=[[100 * (m.mean - m.low) for m in sr],
+                            [100 * (m.high - m.mean) for m in sr]])  # fmt: skip
+        right.plot(x, [r.blocked for r in rounds], marker="o", label=name)
+    if ceiling is not None:
+        left.axhline(100 * ceiling, color="gray", ls="--", label="the demonstrator")
+    left.set(title="SR on val (%)", xlabel="DAgger round (0: behaviour cloning)")
+    right.set(title="forward moves that were blocked", xlabel="DAgger round", ylim=(0, 1.05))
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
+        ax.xaxis.get_major_locator().set_params(integer=True)
+    left.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
 
 
 def blocked_share(trajectories: Sequence[Trajectory]) -> float:
