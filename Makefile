@@ -47,6 +47,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/learnability.py
 	$(PY) benchmarks/handwritten.py
 	$(PY) benchmarks/reactive_teacher.py
+	$(PY) benchmarks/reactive_dagger.py
 	$(PY) benchmarks/policy_closed_loop.py
 	$(PY) benchmarks/chain_parse.py
 
