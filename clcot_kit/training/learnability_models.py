@@ -182,7 +182,7 @@ class Classifier:
     """Mean training loss per epoch."""
 
 
-class _OneThread:
+class OneThread:
     """torch on one thread while training (NOTES.md: two threads under contention are 10x
     slower), restoring the caller's setting afterwards."""
 
@@ -199,7 +199,7 @@ def fit(
 ) -> Classifier:
     """Train a classifier of `inputs` on the table's `rows` (plain cross-entropy, AdamW)."""
     start = time.perf_counter()
-    with _OneThread():
+    with OneThread():
         torch.manual_seed(cfg.seed)
         size = table.frames.shape[-1]
         net = LearnabilityNet(inputs, size, len(table.vocab))
@@ -258,7 +258,7 @@ def predict(model: Classifier, table: StudyTable, rows: np.ndarray) -> np.ndarra
     """(len(rows), 6) action probabilities."""
     bags = table.chain_bags() if model.inputs.chain else None
     out = []
-    with _OneThread(), torch.no_grad():
+    with OneThread(), torch.no_grad():
         for i in range(0, len(rows), 512):
             logits = model.net(table_batch(table, rows[i : i + 512], model.inputs, bags))
             out.append(torch.softmax(logits, dim=1).numpy())
@@ -372,7 +372,7 @@ def closed_loop(
     (`sim.agents.run_lockstep`: one model call per step for all of them; one call per env per
     step was 3-6x slower on `small`): per-episode outcome records in episode order, the input
     of `metrics.summarize`."""
-    with _OneThread():
+    with OneThread():
         trajectories = run_lockstep(
             lambda: ObjectNavEnv(preset, split="val"), policy, episodes, n_envs,
             progress=False, desc=policy.name,

@@ -41,8 +41,8 @@ from clcot_kit.training.learnability_models import (
     Classifier,
     ClassifierPolicy,
     InputSet,
+    OneThread,
     TrainConfig,
-    _OneThread,
     fit,
 )
 from clcot_kit.training.reactive_study import play, teacher_table
@@ -67,7 +67,7 @@ class ShadowPlay:
     """What `shadow_play` returns, one entry per episode."""
 
     frames: list[np.ndarray]
-    """(steps, 3, S, S) uint8: the frame each action was chosen on."""
+    """(steps, C, S, S) uint8: the frame each action was chosen on (C = 4 with depth)."""
     taken: list[list[int]]
     """The learner's actions (the rows' history)."""
     said: list[list[int]]
@@ -86,7 +86,7 @@ def shadow_play(
     env = ObjectNavEnv(preset, split=split)
     teacher = ReactiveDemonstrator(config)
     out = ShadowPlay([], [], [], [])
-    with _OneThread():
+    with OneThread():
         for episode in tqdm(episodes, desc=f"dagger {learner.name}", disable=not progress):
             obs, info = env.reset(options={"episode": episode})
             teacher.reset(episode, env)
@@ -140,7 +140,7 @@ def play_learner(
 ) -> list[Trajectory]:  # fmt: skip
     """A classifier on the val `episodes`, in lockstep (`learnability_models.closed_loop`, but
     returning the trajectories)."""
-    with _OneThread():
+    with OneThread():
         return run_lockstep(
             lambda: ObjectNavEnv(preset, split="val"), ClassifierPolicy(model, name), episodes,
             n_envs, progress=False, desc=name,
