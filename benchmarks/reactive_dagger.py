@@ -8,7 +8,7 @@ Round 0 trains the `+actions+frames` classifier of the reactive study (`benchmar
 reactive_teacher.py`: the current 32x32 frame, the last 4 frames and actions, the target) on
 the demonstrator's own episodes: behaviour cloning. `--inputs both` (the default) runs it, then
 the same input set with each frame's depth as a fourth channel (`+depth`: the demonstrator
-turns 0.6 m before a wall, and in RGB a wall at 0.3 m can look like one at 1.4 m). Each later
+turns 0.6 m before a wall, and in RGB a wall at 0.3 m can look like one at 1 m). Each later
 round plays the last classifier on the same training episodes with the demonstrator shadowing it
 (clcot_kit.training.reactive_dagger), adds the demonstrator's labels for the states the learner
 reached, and trains again from scratch on all rows. Every round's classifier then plays the

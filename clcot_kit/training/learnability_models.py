@@ -60,8 +60,8 @@ class InputSet:
     depth: bool = False
     """Each frame's depth as a fourth channel (`learnability.observed_frames`); needs a table
     whose frames have it. The reactive demonstrator turns 0.6 m before an obstacle, and a wall
-    nearer than ~1.5 m hides the floor at its foot from the camera: in RGB alone, a wall at
-    0.3 m and one at 1.4 m can look alike."""
+    nearer than ~1.1 m hides the floor at its foot from the camera (0.88 m high, 79° square
+    view on `small`): in RGB alone, a wall at 0.3 m and one at 1 m can look alike."""
 
     @property
     def channels(self) -> int:
