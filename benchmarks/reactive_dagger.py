@@ -1,6 +1,6 @@
 """Issue 12, §0: does DAgger (on-policy rows) make imitation of the reactive demonstrator navigate?
 
-    python benchmarks/reactive_dagger.py                    # ~40 min on one core; records
+    python benchmarks/reactive_dagger.py                    # ~90 min on shared cores; records
     python benchmarks/reactive_dagger.py --train-per-scene 1 --val-per-scene 2 --rounds 1 \
         --epochs 1 --no-record                              # a smoke run, ~1 min
 
