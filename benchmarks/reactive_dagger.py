@@ -28,16 +28,13 @@ from dataclasses import replace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from reactive_teacher import INPUT_SETS, cell, outcome_rows  # noqa: E402
+from reactive_teacher import INPUT_SETS, baselines, cell  # noqa: E402
 from results_file import machine_stamp, publish  # noqa: E402
 
 import clcot_kit as ck  # noqa: E402
-from clcot_kit.demos import prior_study as ps  # noqa: E402
-from clcot_kit.sim.metrics import summarize  # noqa: E402
 from clcot_kit.training import learnability as lb  # noqa: E402
 from clcot_kit.training import learnability_models as lm  # noqa: E402
 from clcot_kit.training import reactive_dagger as rd  # noqa: E402
-from clcot_kit.training import reactive_study as rs  # noqa: E402
 
 
 def round_rows(preset, result: rd.DaggerRound, name: str, val_eps, base_sr: float) -> list:
@@ -76,16 +73,7 @@ def main() -> None:
     args = parser.parse_args()
     start = time.perf_counter()
     preset = ck.get_preset("small")
-    train_eps = ps.first_per_scene(ps.study_episodes(preset, "train"), args.train_per_scene)
-    val_eps = ps.first_per_scene(ps.study_episodes(preset, "val"), args.val_per_scene)
-    searcher = ps.run_study(preset, val_eps, ("searcher_layout",))["searcher_layout"]
-    base_sr = summarize(searcher, ("success",), seed=preset.seed).metrics["success"].mean
-    rows = [("episodes: train (houses) / val (novel houses)",
-             f"{len(train_eps)} ({len({e.scene_id for e in train_eps})}) / {len(val_eps)} "
-             f"({len({e.scene_id for e in val_eps})})")]  # fmt: skip
-    rows += outcome_rows("human-like searcher", searcher, None, preset)
-    _, _, teacher_val = rs.play(preset, val_eps, "val")
-    rows += outcome_rows("reactive demonstrator", teacher_val, base_sr, preset)
+    train_eps, val_eps, base_sr, rows = baselines(preset, args.train_per_scene, args.val_per_scene)
     cfg = lm.TrainConfig(seed=preset.seed, epochs=args.epochs)
     for inputs in input_sets(args.inputs):
         for index, result in enumerate(rd.dagger(preset, train_eps, inputs, args.rounds, cfg)):

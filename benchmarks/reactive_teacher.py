@@ -75,16 +75,12 @@ def offline_rows(table, train, held, inputs, cfg, majority, name) -> tuple[lm.Cl
     ]
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--train-per-scene", type=int, default=8)
-    parser.add_argument("--val-per-scene", type=int, default=10)
-    parser.add_argument("--no-record", action="store_true")
-    args = parser.parse_args()
-    start = time.perf_counter()
-    preset = ck.get_preset("small")
-    train_eps = ps.first_per_scene(ps.study_episodes(preset, "train"), args.train_per_scene)
-    val_eps = ps.first_per_scene(ps.study_episodes(preset, "val"), args.val_per_scene)
+def baselines(preset, train_per_scene: int, val_per_scene: int) -> tuple[list, list, float, list]:
+    """(train episodes, val episodes, the searcher's val SR, rows): the first episodes of each
+    house, and the searcher's and the demonstrator's outcomes on the val ones (shared with
+    benchmarks/reactive_dagger.py)."""
+    train_eps = ps.first_per_scene(ps.study_episodes(preset, "train"), train_per_scene)
+    val_eps = ps.first_per_scene(ps.study_episodes(preset, "val"), val_per_scene)
     searcher = ps.run_study(preset, val_eps, ("searcher_layout",))["searcher_layout"]
     base_sr = summarize(searcher, ("success",), seed=preset.seed).metrics["success"].mean
     rows = [("episodes: train (houses) / val (novel houses)",
@@ -93,6 +89,18 @@ def main() -> None:
     rows += outcome_rows("human-like searcher", searcher, None, preset)
     _, _, teacher_val = rs.play(preset, val_eps, "val")
     rows += outcome_rows("reactive demonstrator", teacher_val, base_sr, preset)
+    return train_eps, val_eps, base_sr, rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--train-per-scene", type=int, default=8)
+    parser.add_argument("--val-per-scene", type=int, default=10)
+    parser.add_argument("--no-record", action="store_true")
+    args = parser.parse_args()
+    start = time.perf_counter()
+    preset = ck.get_preset("small")
+    train_eps, val_eps, base_sr, rows = baselines(preset, args.train_per_scene, args.val_per_scene)
     frames, actions, teacher_train = rs.play(preset, train_eps, "train")
     train_sr = np.mean([r["success"] for r in teacher_train])
     table = rs.teacher_table(train_eps, frames, actions)
