@@ -55,9 +55,13 @@ def replay_truth(
         in_view.append(visible_fraction(env.frame, ids) >= least)
         stop_wins.append(env.would_succeed())
         env.step(action)
+    return StepTruth(np.array(in_view, bool), np.array(stop_wins, bool), moved(trajectory))
+
+
+def moved(trajectory: Trajectory) -> np.ndarray:
+    """(steps,) bool: each action changed the agent's position (read from the poses alone)."""
     poses = np.asarray(trajectory.poses, dtype=float).reshape(-1, 4)
-    moved = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) > 1e-6
-    return StepTruth(np.array(in_view, bool), np.array(stop_wins, bool), moved)
+    return np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) > 1e-6
 
 
 def names_target(answer: str, target: str) -> bool:
@@ -76,7 +80,7 @@ def behaviour(
     actions = np.concatenate([np.asarray(t.actions, int) for t in trajectories])
     in_view = np.concatenate([x.in_view for x in truths])
     wins = np.concatenate([x.stop_wins for x in truths])
-    moved = np.concatenate([x.moved for x in truths])
+    moves = np.concatenate([x.moved for x in truths])
     forward = actions == MOVE_FORWARD
     out = {f"action share: {name}": float(np.mean(actions == i)) for i, name in
            enumerate(ACTION_NAMES)}  # fmt: skip
@@ -89,7 +93,7 @@ def behaviour(
         "steps where a stop would have won": float(wins.mean()),
         "stop chosen where it would have won": _mean(actions[wins] == STOP),
         "stop chosen elsewhere (a wrong stop)": _mean(actions[~wins] == STOP),
-        "move_forward that did not move (blocked)": _mean(~moved[forward]),
+        "move_forward that did not move (blocked)": _mean(~moves[forward]),
     }
     if chains is not None:
         out |= _recognition(trajectories, chains, truths)

@@ -36,6 +36,7 @@ from clcot_kit.demos.reactive import ReactiveConfig, ReactiveDemonstrator
 from clcot_kit.sim.agents import outcome_records, run_lockstep
 from clcot_kit.sim.env import ObjectNavEnv
 from clcot_kit.sim.metrics import Summary, summarize
+from clcot_kit.training.behaviour import moved
 from clcot_kit.training.learnability import DEFAULT_SIZE, observed_frames
 from clcot_kit.training.learnability_models import (
     Classifier,
@@ -203,14 +204,12 @@ def plot_rounds(scores: dict[str, list[RoundScore]], ceiling: float | None = Non
 
 
 def blocked_share(trajectories: Sequence[Trajectory]) -> float:
-    """Share of all move_forward actions that left the agent where it was (read from the poses;
-    `behaviour.behaviour` gives the same figure with a replay)."""
+    """Share of all move_forward actions that left the agent where it was (`behaviour.moved`,
+    from the poses; `behaviour.behaviour` reports the same figure after its replay)."""
     blocked = forward = 0
     for t in trajectories:
-        poses = np.asarray(t.poses, dtype=float).reshape(-1, 4)
-        moved = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) > 1e-6
         is_forward = np.asarray(t.actions, int) == MOVE_FORWARD
-        blocked += int((~moved[is_forward]).sum())
+        blocked += int((~moved(t)[is_forward]).sum())
         forward += int(is_forward.sum())
     return blocked / forward if forward else float("nan")
 
