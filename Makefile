@@ -14,10 +14,13 @@ export PYTHONHASHSEED := 0
 
 .PHONY: reproduce test lint bench lab clean faults
 
+# --no-cache-dir: pip's cache would hold a second copy of every wheel; CI once ran out of disk
+# while installing.
 $(STAMP): environment.txt pyproject.toml
 	python3 -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r environment.txt
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-cache-dir -r environment.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-cache-dir --no-deps \
+		--no-build-isolation -e .
 	touch $(STAMP)
 
 reproduce: $(STAMP)

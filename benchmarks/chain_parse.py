@@ -67,10 +67,19 @@ def main() -> None:
         decisions = policy.act(frames, targets, history)
         unparsed = sum(not d.parsed for d in decisions)
         label = np.mean([d.action == s.action for d, s in zip(decisions, samples, strict=True)])
-        rows.append((f"{run}/{model}: unparsed; cut answers; action = label",
+        rows.append((f"{_shown(run)}/{model}: unparsed; cut answers; action = label",
                      f"{unparsed}; {policy.counts['cut answers']}; {label:.2f}"))  # fmt: skip
     stamp = machine_stamp(f"one thread, policy.max_answer_tokens {preset.policy.max_answer_tokens}")
     publish("chain_parse", "Do the model's own chains parse?", stamp, rows, not args.no_record)
+
+
+def _shown(run: Path) -> Path:
+    """The run folder as RESULTS.md shows it: relative to here when it is under here (the default
+    run folder is absolute, and a path of this machine says nothing to a reader)."""
+    try:
+        return run.resolve().relative_to(Path.cwd())
+    except ValueError:
+        return run
 
 
 if __name__ == "__main__":

@@ -41,6 +41,7 @@ from clcot_kit.demos import prior_study as ps  # noqa: E402
 from clcot_kit.sim.metrics import summarize  # noqa: E402
 from clcot_kit.training import learnability as lb  # noqa: E402
 from clcot_kit.training import learnability_models as lm  # noqa: E402
+from clcot_kit.training import plots  # noqa: E402
 
 LOOKUP_K = 4
 """The lookup baseline's history length: the same k as the input sets."""
@@ -153,10 +154,10 @@ def save_offline(out: Path, reports: dict, rows: list, args) -> None:
     write_atomic(out / "confusions.json", json.dumps(dump, indent=1))
     write_atomic(out / "offline.json", json.dumps({"rows": rows, "quick": args.quick}, indent=1))
     shown = {n: r for n, r in reports.items() if n in {s.name for s in lm.INPUT_SETS}}
-    lb.plot_confusions({"lookup k=4": reports[f"lookup k={LOOKUP_K}"], **shown}).savefig(
+    plots.plot_confusions({"lookup k=4": reports[f"lookup k={LOOKUP_K}"], **shown}).savefig(
         out / "confusions.png", dpi=120
     )
-    lb.plot_accuracy(
+    plots.plot_accuracy(
         {k: v for k, v in reports.items() if "k=" not in k or k == "lookup k=4"}
     ).savefig(out / "accuracy.png", dpi=120)
 

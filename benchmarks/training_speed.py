@@ -17,18 +17,25 @@
    keys and values the act's attention read (`cache slots read`, counted by the policy) at the
    read bandwidth measured in this run (summing a 128 MB tensor) give a second bound, and the
    two added are what one thread could at best do if nothing else cost time.
-4. **Two threads**: the matmul and read bounds and batch 64 again with torch on both cores
-   (the §5 goal is "on 2 cores").
-5. **Peak RSS** of this process (goal: under 2 GB for tiny and small).
+4. **The cache's dtype**: the policy with keys and values stored as float32 against bfloat16
+   (`policy.cache_dtype`, the default), and how often each one's actions equal the model's
+   own forward's (float32 throughout).
+5. **Two threads, two processes**: the matmul and read bounds and batch 64 again with torch on
+   both cores, and two processes of one thread each, each acting for a batch of 64 (what
+   `policy.workers` does in closed loop; the §5 goal is "on 2 cores").
+6. **Peak RSS** of this process (goal: under 2 GB for tiny and small).
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import os
 import resource
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -109,36 +116,50 @@ def policy_rows(
     the matmul bound: the act's matmul FLOPs (counted by torch's profiler) at `bounds`' GFLOP/s,
     and the read bound (`bound_rows`). Also returns env-steps/s per batch size."""
     ours, before, which = _policies(preset, out)
+    full = _policies(preset, out, cache_dtype="float32")[0]
     bound, rates = bounds[0], {}
-    rows = [("policy model", which), ("policy fast path (decoding.CachedRows)", str(ours.direct))]
-    rng, same, total = np.random.default_rng(0), 0, 0
+    rows = [("policy model", which), ("policy fast path (decoding.CachedRows)", str(ours.direct)),
+            ("policy cache dtype (policy.cache_dtype)", preset.policy.cache_dtype)]  # fmt: skip
+    rng, same, same_full, total = np.random.default_rng(0), 0, 0, 0
     for b in (1, *batches):
-        frames = rng.integers(0, 255, (b, preset.camera.height, preset.camera.width, 3), np.uint8)
-        args = frames, ["sofa"] * b, [[1, 2]] * b
+        args = _batch(preset, b, rng)
         fast, ours_decisions = _seconds(ours, args, 5 if b == 1 else 3)
         slow, before_decisions = _seconds(before, args, 3 if b <= 16 else 2)
+        wide, full_decisions = _seconds(full, args, 3)
         same += sum(x == y for x, y in zip(ours_decisions, before_decisions, strict=True))
+        same_full += sum(x == y for x, y in zip(full_decisions, before_decisions, strict=True))
         total += b
         if b == 1:
             label, value = "one environment: ms per step", f"{fast * 1e3:.0f} vs {slow * 1e3:.0f}"
+            cached = f"{wide * 1e3:.0f} vs {fast * 1e3:.0f}"
         else:
             label, value = f"batch {b}: env-steps/s", f"{b / fast:.1f} vs {b / slow:.1f}"
+            cached = f"{b / wide:.1f} vs {b / fast:.1f}"
         rows.append((f"{label}, ours vs the model's own forward", f"{value} ({slow / fast:.1f}x)"))
+        rows.append((f"{label}, float32 cache vs bfloat16 cache", f"{cached} ({wide / fast:.2f}x)"))
         flops, rates[b] = _matmul_flops(ours, args) / b, b / fast
         at_bound = bound * 1e9 / flops
         rows.append((f"batch {b}: matmul MFLOP per env-step; env-steps/s at the matmul bound "
                      "(ours' fraction of it)",
                      f"{flops / 1e6:.0f}; {at_bound:.0f} ({b / fast / at_bound:.2f})"))  # fmt: skip
         rows += bound_rows(f"batch {b}", ours, args, b / fast, flops, bounds)
-    rows.append(("decisions equal, ours and the model's own forward", f"{same}/{total}"))
+    rows.append(("decisions equal to the model's own forward's: bfloat16 cache (ours); float32 "
+                 "cache", f"{same}/{total}; {same_full}/{total}"))  # fmt: skip
     cut = ours.counts["cut answers"] / max(1, ours.counts["steps"])
     rows.append(("answers cut at the token cap, per step", f"{cut:.2f}"))
     return rows, rates
 
 
-def _policies(preset, out: Path) -> tuple[ChainPolicy, ChainPolicy, str]:
+def _batch(preset, b: int, rng) -> tuple:
+    """act's arguments for `b` environments: random frames, one target and history."""
+    frames = rng.integers(0, 255, (b, preset.camera.height, preset.camera.width, 3), np.uint8)
+    return frames, ["sofa"] * b, [[1, 2]] * b
+
+
+def _policies(preset, out: Path, **policy) -> tuple[ChainPolicy, ChainPolicy, str]:
     """(ours, the same through the model's own forward, which model): the fine-tuned `small`
-    model when runs/small has it, else the base model."""
+    model when runs/small has it, else the base model; `policy` overrides preset.policy."""
+    cfg = replace(preset.policy, **policy)
     folder = stages.finetuned_folder(preset, out)
     if (folder / "training.json").is_file():
         model, tok, cfg = stages.load_finetuned(folder, out)
@@ -146,8 +167,8 @@ def _policies(preset, out: Path) -> tuple[ChainPolicy, ChainPolicy, str]:
     else:
         model, tok = load_vlm(out / "models" / "base")
         which, history = "base (no stage 1 yet)", preset.finetune.history_actions
-    ours = ChainPolicy(model, tok, "hcot", history, preset.policy)
-    before = ChainPolicy(model, tok, "hcot", history, preset.policy, direct=False)
+    ours = ChainPolicy(model, tok, "hcot", history, cfg)
+    before = ChainPolicy(model, tok, "hcot", history, cfg, direct=False)
     return ours, before, which
 
 
@@ -186,10 +207,12 @@ def read_gbps(megabytes: int = 128, repeats: int = 20) -> float:
 
 
 def cache_bytes(policy: ChainPolicy, slots: float) -> float:
-    """Bytes of keys and values attention reads for `slots` cache slots (every layer, float32)."""
+    """Bytes of keys and values attention reads for `slots` cache slots (every layer, in the
+    policy's cache dtype)."""
     text = policy.model.config.text_config
     head = getattr(text, "head_dim", None) or text.hidden_size // text.num_attention_heads
-    return slots * text.num_hidden_layers * 2 * text.num_key_value_heads * head * 4
+    size = getattr(torch, policy.cfg.cache_dtype).itemsize
+    return slots * text.num_hidden_layers * 2 * text.num_key_value_heads * head * size
 
 
 def bound_rows(
@@ -228,6 +251,40 @@ def two_thread_rows(preset, out: Path, one_thread_rate: float) -> list[tuple[str
         torch.set_num_threads(1)
 
 
+def two_process_rows(preset, out: Path, one_process_rate: float) -> list[tuple[str, str]]:
+    """Two processes on the two cores, one thread each, each acting for its own batch of 64
+    (what PolicyConfig.workers does in closed loop): their env-steps summed over the time both
+    ran, started together after a warm-up."""
+    ours, _, _ = _policies(preset, out)
+    args = _batch(preset, 64, np.random.default_rng(0))
+    context = mp.get_context("spawn")
+    start = context.Barrier(2)
+    with ProcessPoolExecutor(2, context, _worker_start, (ours, args, start)) as pool:
+        spans = list(pool.map(_worker_acts, [3, 3]))
+    steps = sum(n for n, _, _ in spans)
+    seconds = max(end for _, _, end in spans) - min(begin for _, begin, _ in spans)
+    return [("two processes (one thread each), batch 64 each: env-steps/s summed (one process's)",
+             f"{steps / seconds:.1f} ({one_process_rate:.1f})")]  # fmt: skip
+
+
+_WORKER: dict = {}
+
+
+def _worker_start(policy: ChainPolicy, args: tuple, start) -> None:
+    torch.set_num_threads(1)
+    _WORKER.update(policy=policy, args=args, start=start)
+
+
+def _worker_acts(reps: int) -> tuple[int, float, float]:
+    policy, args = _WORKER["policy"], _WORKER["args"]
+    policy.act(*args)  # warm-up: the cache buffers are allocated
+    _WORKER["start"].wait()
+    begin = time.time()  # wall clock: comparable across the two processes
+    for _ in range(reps):
+        policy.act(*args)
+    return reps * len(args[0]), begin, time.time()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--no-record", action="store_true", help="print only")
@@ -243,6 +300,7 @@ def main() -> None:
     if (out / "models" / "base" / "config.json").is_file():
         policy, rates = policy_rows(preset, out, (16, 64, 128), (bound, gbps))
         rows += policy + two_thread_rows(preset, out, rates[64])
+        rows += two_process_rows(preset, out, rates[64])
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     rows.append(("peak RSS of this process", f"{peak:.0f} MB"))
     stamp = machine_stamp("one thread, small preset")

@@ -23,6 +23,7 @@ from clcot_kit.sim.agents import outcome_records, run_episodes
 from clcot_kit.sim.env import ObjectNavEnv
 from clcot_kit.training import learnability as lb
 from clcot_kit.training import learnability_models as lm
+from clcot_kit.training import plots
 
 SIZE = 8
 FAST = lm.TrainConfig(epochs=3, batch_size=64, lr=1e-2)
@@ -243,10 +244,10 @@ def test_plots_draw_one_panel_per_predictor(study):
     y = table.labels[held]
     reps = {n: lb.class_report(y, np.roll(y, s), table.demo_ids[held], 1)
             for n, s in (("a", 0), ("b", 1), ("c", 5))}  # fmt: skip
-    fig = lb.plot_confusions(reps)
+    fig = plots.plot_confusions(reps)
     assert isinstance(fig, Figure) and len(fig.axes) == 3
     assert "acc 1.000" in fig.axes[0].get_title()
-    bars = lb.plot_accuracy(reps)
+    bars = plots.plot_accuracy(reps)
     assert isinstance(bars, Figure) and len(bars.axes[0].patches) == 6
 
 

@@ -98,7 +98,8 @@ def _random_model(tok):
 
 def test_the_cache_gives_what_full_recomputation_gives(tok):
     model = _random_model(tok)
-    policy = ChainPolicy(model, tok, "hcot", 2, PolicyConfig(max_answer_tokens=12))
+    exact = PolicyConfig(max_answer_tokens=12, cache_dtype="float32")  # as the model computes
+    policy = ChainPolicy(model, tok, "hcot", 2, exact)
     assert policy.direct  # the fast path (decoding.CachedRows)
     frame = np.random.default_rng(0).integers(0, 255, (1, 64, 64, 3), dtype=np.uint8)
     got = policy.act(frame, ["sofa"], [[1, 3]])[0]
@@ -159,13 +160,39 @@ def test_the_fast_path_gives_the_logits_of_the_models_own_forward(tok):
     torch.testing.assert_close(*fed)
 
 
+@torch.no_grad()
+def test_a_bfloat16_cache_halves_the_bytes_and_keeps_the_logits_to_its_rounding(tok):
+    model = decoding.inference_copy(_random_model(tok))
+    pad, end = tok.pad_token_id, tok.convert_tokens_to_ids("<|im_end|>")
+    rows = {d: decoding.CachedRows(model, decoding.Decoder(model), 2, pad, end, capacity=60,
+                                   dtype=d) for d in (torch.float32, torch.bfloat16)}  # fmt: skip
+    policy = ChainPolicy(model, tok, "hcot", 2)
+    prompts = [policy.first_prompt("sofa", [1]), policy.first_prompt("bed", [])]
+    pv = pixel_values(np.random.default_rng(5).integers(0, 255, (2, 64, 64, 3), np.uint8), 64)
+    fed = {d: r.feed(prompts, pv) for d, r in rows.items()}
+    for _ in range(4):  # decode steps through the written-out decoder
+        tokens = fed[torch.float32].argmax(dim=-1)
+        fed = {d: r.step(tokens, torch.ones(2, dtype=torch.bool)) for d, r in rows.items()}
+    full, half = fed[torch.float32], fed[torch.bfloat16]
+    assert half.dtype == torch.float32 and not rows[torch.bfloat16].upcast
+    error = float((full - half).abs().max() / full.abs().max())
+    assert 0 < error < 0.02  # rounded (not equal), and by about bfloat16's 2^-8, not more
+    sizes = [sum(b.nbytes for b in r.store) for r in rows.values()]
+    assert sizes[1] * 2 == sizes[0]
+
+
+def test_the_cache_dtype_is_checked(tok):
+    with pytest.raises(ValueError, match="cache_dtype 'float16': allowed bfloat16, float32"):
+        ChainPolicy(_random_model(tok), tok, "hcot", 2, PolicyConfig(cache_dtype="float16"))
+
+
 def test_a_lora_model_acts_as_its_merged_copy(tok):
     model = stages.add_lora(_random_model(tok), PRESET.finetune)
     for name, p in model.named_parameters():
         if "lora_B" in name:  # B starts at zero: without this merging would change nothing
             p.data.normal_(0.0, 0.5)
     before = {k: v.clone() for k, v in model.state_dict().items()}
-    config = PolicyConfig(max_answer_tokens=8)
+    config = PolicyConfig(max_answer_tokens=8, cache_dtype="float32")
     fast = ChainPolicy(model, tok, "hcot", 2, config)
     slow = ChainPolicy(model, tok, "hcot", 2, config, direct=False)
     assert fast.direct and not slow.direct
@@ -285,3 +312,36 @@ def test_the_classify_readout_takes_the_best_action_token_and_never_falls_back(t
     with pytest.raises(ValueError, match="action_readout 'vote': allowed parse, classify"):
         ChainPolicy(ScriptedModel(config, [script]), tok, "hcot", 2,
                     PolicyConfig(action_readout="vote"))  # fmt: skip
+
+
+def test_two_worker_processes_play_as_one_process(tok):
+    from dataclasses import replace
+    from functools import partial
+
+    from clcot_kit.sim.env import ObjectNavEnv
+    from clcot_kit.sim.house import scene_ids
+    from clcot_kit.sim.world import sample_episodes
+
+    preset = get_preset("tiny", task=replace(PRESET.task, max_steps=8))
+    episodes = sample_episodes(preset, scene_ids(preset.splits)["val"][:1], 4, 0, prefix="v_")
+    make = partial(ObjectNavEnv, preset=preset, split="val")  # pickles: workers build their own
+    played = {}
+    for workers in (1, 2):
+        config = PolicyConfig(max_answer_tokens=4, action_readout="classify")  # varied actions
+        policy = ChainPolicy(_random_model(tok), tok, "hcot", 2, config)
+        played[workers] = (*run_batched(make, policy, episodes, 2, 3, False, workers),
+                           policy.counts)  # fmt: skip
+    (one, one_chains, one_counts), (two, two_chains, two_counts) = played[1], played[2]
+    assert [t.episode.episode_id for t in two] == [e.episode_id for e in episodes]
+    assert [t.actions for t in two] == [t.actions for t in one]
+    assert len({tuple(t.actions) for t in one}) > 1  # the episodes differ: the order is checked
+    assert two_chains == one_chains and len(two_chains) == 3  # from both workers' shares
+    assert two_counts == one_counts and two_counts["steps"] == sum(len(t.actions) for t in one)
+
+
+def test_a_policy_through_the_models_own_forward_stays_in_its_process(tok):
+    import pickle
+
+    policy = ChainPolicy(_random_model(tok), tok, "hcot", 2, direct=False)
+    with pytest.raises(TypeError, match="play it with workers=1"):
+        pickle.dumps(policy)

@@ -251,8 +251,9 @@ def _tiny() -> Preset:
             logging_steps=5,
         ),
         # CI's 20-step models write word salad up to the answer cap: 6 tokens (not 40) keep a
-        # 150-step episode of 6 rounds within seconds.
-        policy=replace(base.policy, batch_size=4, max_answer_tokens=6),
+        # 150-step episode of 6 rounds within seconds. One process: CI's few episodes take less
+        # time than starting a second (~4 s of imports).
+        policy=replace(base.policy, batch_size=4, max_answer_tokens=6, workers=1),
     )
 
 

@@ -4,13 +4,15 @@ gains a range."""
 
 from __future__ import annotations
 
-from clcot_kit.core.config_training import ACTION_READOUTS
+from clcot_kit.core.config_training import ACTION_READOUTS, CACHE_DTYPES
 
 # (field path, test, what is allowed), checked by `validate`: a bad value fails early, by name.
 # House rules need the agent and the data files: `config.check_house_config`.
 RULES = [
     ("agent.radius", lambda v: v > 0, "> 0"),
     ("policy.action_readout", lambda v: v in ACTION_READOUTS, " or ".join(ACTION_READOUTS)),
+    ("policy.cache_dtype", lambda v: v in CACHE_DTYPES, " or ".join(CACHE_DTYPES)),
+    ("policy.workers", lambda v: v >= 1, ">= 1"),
     ("agent.forward_step", lambda v: v > 0, "> 0"),
     ("agent.turn_angle", lambda v: 0 < v < 180, "in (0, 180) degrees"),
     ("agent.pitch_step", lambda v: 0 < v < 90, "in (0, 90) degrees"),

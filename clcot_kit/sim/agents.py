@@ -79,13 +79,14 @@ def outcome_records(trajectories: Iterable[Trajectory]) -> list[dict]:
 
 def run_lockstep(
     make_env: Callable[[], ObjectNavEnv], policy, episodes: Sequence[EpisodeRecord], n_envs: int,
-    progress: bool = True, desc: str = "policy",
+    progress: bool = True, desc: str = "policy", ended: Callable[[int], None] | None = None,
 ) -> list[Trajectory]:  # fmt: skip
     """Play `episodes` with up to `n_envs` environments (`make_env()` makes one) stepped in
     lockstep: one `policy.act_slots` call per step for every slot still playing (see the module
     docstring). A slot whose episode ended takes the next one at once. Trajectories in episode
     order; each episode's actions are those one env at a time would give, as long as the policy
-    acts on each slot alone (a batched model call can differ by float rounding)."""
+    acts on each slot alone (a batched model call can differ by float rounding). `ended(index)`
+    is called as each episode ends (a worker process reporting its progress)."""
     episodes = list(episodes)
     envs = [make_env() for _ in range(min(n_envs, len(episodes)))]
     policy.start(len(envs))
@@ -109,8 +110,11 @@ def run_lockstep(
             for slot, action in zip(slots, chosen, strict=True):
                 obs, _, terminated, truncated, _ = envs[slot].step(action)
                 if terminated or truncated:
-                    trajectories[playing.pop(slot)[0]] = envs[slot].unwrapped.trajectory
+                    index = playing.pop(slot)[0]
+                    trajectories[index] = envs[slot].unwrapped.trajectory
                     bar.update(1)
+                    if ended is not None:
+                        ended(index)
                     next_episode(slot)
                 else:
                     playing[slot] = (playing[slot][0], obs)

@@ -9,6 +9,7 @@ from clcot_kit.sim.metrics, as for every other agent of the kit.
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,7 @@ def evaluate_policy(
     trajectories, the chains of the first `keep_chains` episodes, the policy's counts and speed."""
     start = time.perf_counter()
     trajectories, chains = run_batched(
-        lambda: ObjectNavEnv(preset=preset, split=split), policy, episodes,
+        partial(ObjectNavEnv, preset=preset, split=split), policy, episodes,
         batch_size or preset.policy.batch_size, keep_chains, progress,
     )  # fmt: skip
     seconds = time.perf_counter() - start

@@ -89,10 +89,11 @@ class Decoder:
             qk = qk.view(heads).transpose(1, 2)
             qk = qk * cos + torch.cat((-qk[..., p.half :], qk[..., : p.half]), dim=-1) * sin
             k, v = cache.update(qk[:, p.heads :], v.view(heads).transpose(1, 2), i)
+            # queries in the cache's dtype: sdpa wants one dtype (bfloat16 reads half the bytes)
             o, _ = sdpa_attention_forward(
-                p.attn, qk[:, : p.heads], k, v, mask, scaling=p.attn.scaling
+                p.attn, qk[:, : p.heads].to(k.dtype), k, v, mask, scaling=p.attn.scaling
             )
-            x = x + F.linear(o.reshape(b, q, -1), p.o)
+            x = x + F.linear(o.reshape(b, q, -1).to(x.dtype), p.o)
             gate, up = F.linear(_rms(p.post_norm, x), p.gate_up).chunk(2, dim=-1)
             x = x + F.linear(p.act(gate) * up, p.down)
         return F.linear(_rms(self.norm, x[:, -1]), self.head)
@@ -156,9 +157,12 @@ class CachedRows(Rows):
     """Lockstep rows of an InternVL model (`supports`; LoRA merged by `inference_copy`):
 
     - keys and values go into per-layer buffers preallocated at the longest the rows can get,
-      read by attention as views up to the current length. transformers' DynamicCache
-      concatenates, i.e. copies the whole cache, at every step and layer: the largest cost at
-      batch 64. The buffers are kept in `store` for the next batch (no new pages to fault in);
+      read by attention as views up to the current length, stored as `dtype` (bfloat16: the
+      values rounded to 8 significant bits, half the bytes each decode step's attention reads,
+      the policy's largest cost; attention accumulates in float32, the rest stays float32).
+      transformers' DynamicCache concatenates, i.e. copies the whole cache, at every step and
+      layer: the largest cost at batch 64. The buffers are kept in `store` for the next batch
+      (no new pages to fault in);
     - the attention mask is a view of a preallocated row mask, handed to the prefill as
       transformers' mask dict, which it takes as built (it otherwise rebuilds a 4D mask from the
       2D one at every forward);
@@ -174,10 +178,11 @@ class CachedRows(Rows):
 
     def __init__(
         self, model, decoder: Decoder, rows: int, pad: int, end: int, capacity: int,
-        store: list[torch.Tensor] | None = None,
+        store: list[torch.Tensor] | None = None, dtype: torch.dtype = torch.float32,
     ):  # fmt: skip
         super().__init__(model, rows, pad, end)
         self.decoder, self.store = decoder, [] if store is None else store
+        self.dtype, self.upcast = dtype, False  # upcast: transformers' attention reads the cache
         self.capacity, self.length, self.synced = capacity, 0, 0
         self.slots_read = 0
         """Cache slots attention has read so far, per layer: working rows x length, summed over
@@ -211,7 +216,13 @@ class CachedRows(Rows):
         start = self.length - keys.shape[2]
         work_keys[layer][:, :, start : self.length] = keys
         work_values[layer][:, :, start : self.length] = values
-        return work_keys[layer][:, :, : self.length], work_values[layer][:, :, : self.length]
+        keys, values = (
+            work_keys[layer][:, :, : self.length],
+            work_values[layer][:, :, : self.length],
+        )
+        if self.upcast:  # the prefill: transformers' attention takes the queries' dtype only
+            return keys.float(), values.float()
+        return keys, values
 
     def _buffer(self, i: int, shape: tuple[int, ...]) -> torch.Tensor:
         """The store's i-th buffer cut to `shape` (replaced by a bigger one when it is smaller).
@@ -221,8 +232,12 @@ class CachedRows(Rows):
         if i == len(self.store):
             self.store.append(torch.zeros(0, 0, 0, 0))
         have = self.store[i].shape
-        if any(h < w for h, w in zip(have, shape, strict=True)):
-            self.store[i] = torch.zeros([max(h, w) for h, w in zip(have, shape, strict=True)])
+        if (
+            any(h < w for h, w in zip(have, shape, strict=True))
+            or self.store[i].dtype != self.dtype
+        ):
+            size = [max(h, w) for h, w in zip(have, shape, strict=True)]
+            self.store[i] = torch.zeros(size, dtype=self.dtype)
         return self.store[i][: shape[0], :, : shape[2]]
 
     def _forward(self, ids: torch.Tensor, new: torch.Tensor, pixels) -> torch.Tensor:
@@ -235,10 +250,11 @@ class CachedRows(Rows):
         if pixels is None:
             logits = self.decoder(ids, positions, mask, cache=self)
         else:  # transformers' InternVL model puts the image features in place of image tokens
+            self.upcast = self.dtype != torch.float32
             out = self.model.model(input_ids=ids, pixel_values=pixels, position_ids=positions,
                                    attention_mask={"full_attention": mask}, cache=self,
                                    use_cache=True)  # fmt: skip
-            logits = self.model.lm_head(out.last_hidden_state[:, -1])
+            logits, self.upcast = self.model.lm_head(out.last_hidden_state[:, -1]), False
         if self.rows is None:
             self.pos += new.sum(dim=1)
         else:

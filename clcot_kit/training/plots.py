@@ -1,12 +1,16 @@
-"""Pictures of training for notebook 05: loss curves from the stages' log.json files, and a
-policy's closed-loop behaviour."""
+"""Pictures of training for notebook 05: loss curves from the stages' log.json files, a
+policy's closed-loop behaviour, and the learnability study's confusions and accuracies."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import numpy as np
 from matplotlib.figure import Figure
+
+from clcot_kit.core.actions import ACTION_NAMES, N_ACTIONS
+from clcot_kit.training.learnability import ClassReport
 
 CURVES = {
     "token_loss": "token cross-entropy (answer turns)",
@@ -64,4 +68,50 @@ def plot_behaviour(reports: dict[str, dict[str, float]]) -> Figure:
     for ax in (left, right):
         ax.grid(alpha=0.3)
     fig.tight_layout()
+    return fig
+
+
+def plot_confusions(reports: dict[str, ClassReport], normalize: bool = True) -> Figure:
+    """One confusion matrix per predictor, side by side (rows true, columns predicted; each row
+    divided by its count when `normalize`, so a row reads as where that action's samples went)."""
+    fig = Figure(figsize=(3.2 * len(reports), 3.4), layout="constrained")
+    axes = fig.subplots(1, len(reports), squeeze=False)[0]
+    short = [
+        n.replace("move_", "").replace("turn_", "").replace("look_", "l.") for n in ACTION_NAMES
+    ]
+    for ax, (name, rep) in zip(axes, reports.items(), strict=True):
+        m = rep.confusion.astype(float)
+        if normalize:
+            m = m / np.maximum(m.sum(axis=1, keepdims=True), 1)
+        ax.imshow(m, cmap="Blues", vmin=0, vmax=1 if normalize else None)
+        for (i, j), v in np.ndenumerate(m):
+            ax.text(j, i, f"{v:.2f}" if normalize else int(v), ha="center", va="center", fontsize=6)
+        ax.set(
+            xticks=range(N_ACTIONS),
+            yticks=range(N_ACTIONS),
+            title=f"{name}\nacc {rep.accuracy:.3f}",
+        )
+        ax.set_xticklabels(short, rotation=60, fontsize=7)
+        ax.set_yticklabels(short, fontsize=7)
+        ax.title.set_fontsize(8)
+    axes[0].set_ylabel("true action")
+    return fig
+
+
+def plot_accuracy(reports: dict[str, ClassReport]) -> Figure:
+    """Held-out accuracy (with its interval) and balanced accuracy per predictor, against the
+    majority baseline's accuracy (dashed line)."""
+    fig = Figure(figsize=(1.0 + 0.9 * len(reports), 3.4), layout="constrained")
+    ax = fig.subplots()
+    names = list(reports)
+    acc = np.array([reports[n].accuracy for n in names])
+    err = np.array([[acc[i] - reports[n].accuracy_low, reports[n].accuracy_high - acc[i]]
+                    for i, n in enumerate(names)]).T  # fmt: skip
+    x = np.arange(len(names))
+    ax.bar(x - 0.2, acc, 0.4, yerr=err, capsize=2, label="accuracy")
+    ax.bar(x + 0.2, [reports[n].balanced_accuracy for n in names], 0.4, label="balanced acc.")
+    ax.axhline(reports[names[0]].majority_accuracy, ls="--", c="k", lw=1, label="majority")
+    ax.set_xticks(x, names, rotation=45, ha="right", fontsize=7)
+    ax.set(ylim=(0, 1), ylabel="held-out scenes")
+    ax.legend(fontsize=7)
     return fig

@@ -39,7 +39,7 @@ from transformers import PreTrainedTokenizerBase
 
 from clcot_kit.core import layout
 from clcot_kit.core.actions import ACTION_NAMES
-from clcot_kit.core.config_training import ACTION_READOUTS, PolicyConfig
+from clcot_kit.core.config_training import ACTION_READOUTS, CACHE_DTYPES, PolicyConfig
 from clcot_kit.hcot import prompts as pr
 from clcot_kit.sim.agents import run_lockstep
 from clcot_kit.training import decoding
@@ -95,6 +95,9 @@ class ChainPolicy:
         if self.cfg.action_readout not in ACTION_READOUTS:
             raise ValueError(f"policy.action_readout {self.cfg.action_readout!r}: allowed "
                              f"{', '.join(ACTION_READOUTS)}")  # fmt: skip
+        if self.cfg.cache_dtype not in CACHE_DTYPES:
+            raise ValueError(f"policy.cache_dtype {self.cfg.cache_dtype!r}: allowed "
+                             f"{', '.join(CACHE_DTYPES)}")  # fmt: skip
         self.action_ids = (
             action_token_ids(tokenizer) if self.cfg.action_readout == "classify" else []
         )
@@ -111,6 +114,16 @@ class ChainPolicy:
         self._questions: dict[str, list[str]] = {}
         self._chunks: dict[str, list[list[int]]] = {}
         self._firsts: dict[tuple, tuple[list[int], list[str]]] = {}
+
+    def __reduce__(self):
+        """Pickled for a worker process (training.policy_workers) as its weights, tokenizer and
+        settings, rebuilt there: transformers models hold hooks that do not pickle."""
+        if not self.direct:
+            raise TypeError("only a ChainPolicy on the fast path (an InternVL model) can be sent "
+                            "to worker processes: play it with workers=1")  # fmt: skip
+        m = self.model
+        settings = self.variant, self.history, self.cfg, True, self.blocked_step
+        return _rebuilt, (type(m), m.config, m.state_dict(), self.tok, settings)
 
     # ---- the fixed text between answers (rendered once per target and history) -----------------
     def questions(self, target: str) -> list[str]:
@@ -189,7 +202,14 @@ class ChainPolicy:
         longest = max(map(len, prompts)) + (len(chunks) + 1) * self.cfg.max_answer_tokens
         longest += sum(1 + max(map(len, c)) for c in chunks)
         return decoding.CachedRows(
-            self.model, self.decoder, len(prompts), self.pad, self.end, longest, self._store
+            self.model,
+            self.decoder,
+            len(prompts),
+            self.pad,
+            self.end,
+            longest,
+            self._store,
+            getattr(torch, self.cfg.cache_dtype),
         )
 
     def _answer(self, state: decoding.Rows, logits: torch.Tensor) -> tuple[list, np.ndarray]:
@@ -222,6 +242,13 @@ class ChainPolicy:
         return Decision(
             self.fallback if action is None else action, conversation, action is not None
         )
+
+
+def _rebuilt(model_class, config, state: dict, tokenizer, settings: tuple) -> ChainPolicy:
+    """A ChainPolicy from what `ChainPolicy.__reduce__` sent (its merged weights)."""
+    model = model_class(config)
+    model.load_state_dict(state)
+    return ChainPolicy(model, tokenizer, *settings)
 
 
 def classify_action(logits: torch.Tensor, action_ids: list[int]) -> list[list[int]]:
@@ -278,12 +305,23 @@ class ChainSlots:
 
 def run_batched(
     make_env, policy: ChainPolicy, episodes: list, batch_size: int, keep_chains: int = 1,
-    progress: bool = True,
+    progress: bool = True, workers: int | None = None,
 ) -> tuple[list, list[list[Decision]]]:  # fmt: skip
     """Play `episodes` with up to `batch_size` environments stepped together (`make_env()` makes
     one; `sim.agents.run_lockstep`); a finished episode's environment takes the next episode.
     Returns the trajectories in episode order and the decisions of the first `keep_chains`
-    episodes."""
+    episodes. `workers` processes (None: `policy.cfg.workers`) play interleaved shares, each
+    with `batch_size` environments (training.policy_workers); `make_env` must then pickle
+    (a functools.partial of ObjectNavEnv, not a lambda)."""
+    if workers is None:
+        workers = policy.cfg.workers if isinstance(policy, ChainPolicy) else 1
+    if workers > 1 and len(episodes) > 1:
+        from clcot_kit.training import policy_workers
+
+        workers = min(workers, len(episodes))
+        return policy_workers.play(
+            make_env, policy, episodes, batch_size, keep_chains, progress, workers
+        )
     slots = ChainSlots(policy, keep_chains)
     trajectories = run_lockstep(make_env, slots, episodes, batch_size, progress, desc="policy")
     return trajectories, [slots.chains[i] for i in range(min(keep_chains, len(episodes)))]
