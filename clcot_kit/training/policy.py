@@ -22,8 +22,10 @@ episode ended leave the batch at the next step (`run_batched`).
 Speed (issue 12 §5; benchmarks/training_speed.py measures both paths): on an InternVL model
 with a Qwen2 decoder the policy runs its own copy of the weights (LoRA merged) through
 clcot_kit.training.decoding.CachedRows: a preallocated cache, the decoder written out, rows
-whose answer has ended left out of the decode steps. Any other model goes through its own
-forward and transformers' cache. The prompt pieces are rendered once per target and history.
+whose answer has ended left out of the decode steps, keys and values stored as bfloat16
+(`PolicyConfig.cache_dtype`). Any other model goes through its own forward and transformers'
+cache. The prompt pieces are rendered once per target and history. In closed loop,
+`run_batched` plays the episodes in `PolicyConfig.workers` processes (training.policy_workers).
 
 It reads only the observation: `rgb` and `objectgoal` (the target's id), and its own past actions.
 """
