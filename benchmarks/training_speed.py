@@ -17,9 +17,9 @@
    keys and values the act's attention read (`cache slots read`, counted by the policy) at the
    read bandwidth measured in this run (summing a 128 MB tensor) give a second bound, and the
    two added are what one thread could at best do if nothing else cost time.
-4. **The cache's dtype**: the policy with keys and values stored as float32 against bfloat16
-   (`policy.cache_dtype`, the default), and how often each one's actions equal the model's
-   own forward's (float32 throughout).
+4. **The cache's dtype**: the policy with keys and values stored as `policy.cache_dtype` says
+   (float32) against the other choice (bfloat16: half the bytes attention reads), and how often
+   each one's actions equal the model's own forward's (float32 throughout).
 5. **Two threads, two processes**: the matmul and read bounds and batch 64 again with torch on
    both cores, and two processes of one thread each, each acting for a batch of 64 (what
    `policy.workers` does in closed loop; the §5 goal is "on 2 cores").
@@ -116,35 +116,38 @@ def policy_rows(
     the matmul bound: the act's matmul FLOPs (counted by torch's profiler) at `bounds`' GFLOP/s,
     and the read bound (`bound_rows`). Also returns env-steps/s per batch size."""
     ours, before, which = _policies(preset, out)
-    full = _policies(preset, out, cache_dtype="float32")[0]
+    mine = preset.policy.cache_dtype
+    other = "bfloat16" if mine == "float32" else "float32"
+    alternative = _policies(preset, out, cache_dtype=other)[0]
     bound, rates = bounds[0], {}
     rows = [("policy model", which), ("policy fast path (decoding.CachedRows)", str(ours.direct)),
-            ("policy cache dtype (policy.cache_dtype)", preset.policy.cache_dtype)]  # fmt: skip
-    rng, same, same_full, total = np.random.default_rng(0), 0, 0, 0
+            ("policy cache dtype (policy.cache_dtype)", mine)]  # fmt: skip
+    rng, same, same_other, total = np.random.default_rng(0), 0, 0, 0
     for b in (1, *batches):
         args = _batch(preset, b, rng)
         fast, ours_decisions = _seconds(ours, args, 5 if b == 1 else 3)
         slow, before_decisions = _seconds(before, args, 3 if b <= 16 else 2)
-        wide, full_decisions = _seconds(full, args, 3)
+        alt, other_decisions = _seconds(alternative, args, 3)
         same += sum(x == y for x, y in zip(ours_decisions, before_decisions, strict=True))
-        same_full += sum(x == y for x, y in zip(full_decisions, before_decisions, strict=True))
+        same_other += sum(x == y for x, y in zip(other_decisions, before_decisions, strict=True))
         total += b
         if b == 1:
             label, value = "one environment: ms per step", f"{fast * 1e3:.0f} vs {slow * 1e3:.0f}"
-            cached = f"{wide * 1e3:.0f} vs {fast * 1e3:.0f}"
+            cached = f"{fast * 1e3:.0f} vs {alt * 1e3:.0f}"
         else:
             label, value = f"batch {b}: env-steps/s", f"{b / fast:.1f} vs {b / slow:.1f}"
-            cached = f"{b / wide:.1f} vs {b / fast:.1f}"
+            cached = f"{b / fast:.1f} vs {b / alt:.1f}"
         rows.append((f"{label}, ours vs the model's own forward", f"{value} ({slow / fast:.1f}x)"))
-        rows.append((f"{label}, float32 cache vs bfloat16 cache", f"{cached} ({wide / fast:.2f}x)"))
+        rows.append((f"{label}, ours ({mine} cache) vs a {other} cache (its speed-up)",
+                     f"{cached} ({fast / alt:.2f}x)"))  # fmt: skip
         flops, rates[b] = _matmul_flops(ours, args) / b, b / fast
         at_bound = bound * 1e9 / flops
         rows.append((f"batch {b}: matmul MFLOP per env-step; env-steps/s at the matmul bound "
                      "(ours' fraction of it)",
                      f"{flops / 1e6:.0f}; {at_bound:.0f} ({b / fast / at_bound:.2f})"))  # fmt: skip
         rows += bound_rows(f"batch {b}", ours, args, b / fast, flops, bounds)
-    rows.append(("decisions equal to the model's own forward's: bfloat16 cache (ours); float32 "
-                 "cache", f"{same}/{total}; {same_full}/{total}"))  # fmt: skip
+    rows.append((f"decisions equal to the model's own forward's: ours ({mine} cache); a {other} "
+                 "cache", f"{same}/{total}; {same_other}/{total}"))  # fmt: skip
     cut = ours.counts["cut answers"] / max(1, ours.counts["steps"])
     rows.append(("answers cut at the token cap, per step", f"{cut:.2f}"))
     return rows, rates
@@ -159,7 +162,7 @@ def _batch(preset, b: int, rng) -> tuple:
 def _policies(preset, out: Path, **policy) -> tuple[ChainPolicy, ChainPolicy, str]:
     """(ours, the same through the model's own forward, which model): the fine-tuned `small`
     model when runs/small has it, else the base model; `policy` overrides preset.policy."""
-    cfg = replace(preset.policy, **policy)
+    settings = replace(preset.policy, **policy)
     folder = stages.finetuned_folder(preset, out)
     if (folder / "training.json").is_file():
         model, tok, cfg = stages.load_finetuned(folder, out)
@@ -167,8 +170,8 @@ def _policies(preset, out: Path, **policy) -> tuple[ChainPolicy, ChainPolicy, st
     else:
         model, tok = load_vlm(out / "models" / "base")
         which, history = "base (no stage 1 yet)", preset.finetune.history_actions
-    ours = ChainPolicy(model, tok, "hcot", history, cfg)
-    before = ChainPolicy(model, tok, "hcot", history, cfg, direct=False)
+    ours = ChainPolicy(model, tok, "hcot", history, settings)
+    before = ChainPolicy(model, tok, "hcot", history, settings, direct=False)
     return ours, before, which
 
 

@@ -151,16 +151,17 @@ class PolicyConfig:
     it (the paper's: the VLM answers in text); an answer it cannot parse takes the fallback.
     "classify": the argmax over the six action tokens' logits at the answer's first position,
     the 6-way classification stage 1 trains (§III-D); it always gives an action."""
-    cache_dtype: str = "bfloat16"
-    """How the fast path (training.decoding.CachedRows) stores keys and values: "bfloat16" or
-    "float32". Each decode step's attention reads the whole cache, the policy's largest cost on
-    a CPU (issue 12 §5): bfloat16 halves the bytes. Attention then multiplies bfloat16 inputs
-    (accumulating in float32); the rest stays float32. benchmarks/training_speed.py measures
-    both, and how often their actions agree."""
+    cache_dtype: str = "float32"
+    """How the fast path (training.decoding.CachedRows) stores keys and values: "float32" or
+    "bfloat16". Each decode step's attention reads the whole cache (issue 12 §5): bfloat16 halves
+    the bytes and attention multiplies bfloat16 inputs, accumulating in float32. On small it ran
+    batch 64 1.17x faster but changed 16 of 209 decisions (a greedy chain flips on a rounding);
+    float32 decides as the model's own forward does (benchmarks/training_speed.py)."""
     workers: int = 2
     """Processes that play closed-loop episodes (training.policy_workers), each with its own copy
-    of the policy on one thread and a share of the episodes. On this model's small operations a
-    second torch thread gains ~1.15x, a second process ~2x (benchmarks/training_speed.py)."""
+    of the policy on one thread and a share of the episodes. On small's model, batch 64, a second
+    torch thread gained 1.55x and a second process 2.1x (benchmarks/training_speed.py): this
+    model's operations are too small to split well across threads."""
     fallback_action: str = "turn_left"
     """Taken when the action answer cannot be parsed: turning is safe (no collision, no wrong
     stop) and shows a new view, so a confused policy keeps searching instead of ending."""

@@ -22,8 +22,8 @@ episode ended leave the batch at the next step (`run_batched`).
 Speed (issue 12 §5; benchmarks/training_speed.py measures both paths): on an InternVL model
 with a Qwen2 decoder the policy runs its own copy of the weights (LoRA merged) through
 clcot_kit.training.decoding.CachedRows: a preallocated cache, the decoder written out, rows
-whose answer has ended left out of the decode steps, keys and values stored as bfloat16
-(`PolicyConfig.cache_dtype`). Any other model goes through its own forward and transformers'
+whose answer has ended left out of the decode steps, keys and values stored as
+`PolicyConfig.cache_dtype` says. Any other model goes through its own forward and transformers'
 cache. The prompt pieces are rendered once per target and history. In closed loop,
 `run_batched` plays the episodes in `PolicyConfig.workers` processes (training.policy_workers).
 
@@ -314,7 +314,8 @@ def run_batched(
     Returns the trajectories in episode order and the decisions of the first `keep_chains`
     episodes. `workers` processes (None: `policy.cfg.workers`) play interleaved shares, each
     with `batch_size` environments (training.policy_workers); `make_env` must then pickle
-    (a functools.partial of ObjectNavEnv, not a lambda)."""
+    (a functools.partial of ObjectNavEnv, not a lambda), and a script needs the
+    `if __name__ == "__main__":` guard (the workers are spawned: they import the script)."""
     if workers is None:
         workers = policy.cfg.workers if isinstance(policy, ChainPolicy) else 1
     if workers > 1 and len(episodes) > 1:

@@ -44,7 +44,8 @@ def play(
         pending = [pool.submit(_play_share, *job) for job in jobs]
         with tqdm(total=len(episodes), desc="policy", disable=not progress) as bar:
             while not all(p.done() for p in pending):
-                bar.update(_drain(reports, timeout=0.2))
+                if done := _drain(reports, timeout=0.2):  # update(0) would redraw the bar
+                    bar.update(done)
             bar.update(_drain(reports, timeout=0))
         results = [p.result() for p in pending]  # a worker's exception is raised here
     trajectories: list = [None] * len(episodes)
