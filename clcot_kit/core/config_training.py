@@ -154,14 +154,14 @@ class PolicyConfig:
     cache_dtype: str = "float32"
     """How the fast path (training.decoding.CachedRows) stores keys and values: "float32" or
     "bfloat16". Each decode step's attention reads the whole cache (issue 12 §5): bfloat16 halves
-    the bytes and attention multiplies bfloat16 inputs, accumulating in float32. On small it ran
-    batch 64 1.17x faster but changed 16 of 209 decisions (a greedy chain flips on a rounding);
-    float32 decides as the model's own forward does (benchmarks/training_speed.py)."""
+    the bytes and attention multiplies bfloat16 inputs, accumulating in float32. On small its
+    speed-up ranged 0.70-1.40x, and it changed 16 of 209 decisions (a greedy chain flips on a
+    rounding); float32 decides as the model's own forward does (benchmarks/training_speed.py)."""
     workers: int = 2
     """Processes that play closed-loop episodes (training.policy_workers), each with its own copy
     of the policy on one thread and a share of the episodes. On small's model, batch 64, a second
-    torch thread gained 1.55x and a second process 2.1x (benchmarks/training_speed.py): this
-    model's operations are too small to split well across threads."""
+    process gained 1.68-2.11x, a second torch thread 1.55-1.67x (benchmarks/training_speed.py);
+    in closed loop, where each worker also steps its own environments, two ran 1.71x as fast."""
     fallback_action: str = "turn_left"
     """Taken when the action answer cannot be parsed: turning is safe (no collision, no wrong
     stop) and shows a new view, so a confused policy keeps searching instead of ending."""
