@@ -203,15 +203,9 @@ class ChainPolicy:
         # after a closing end-of-turn token
         longest = max(map(len, prompts)) + (len(chunks) + 1) * self.cfg.max_answer_tokens
         longest += sum(1 + max(map(len, c)) for c in chunks)
+        dtype = getattr(torch, self.cfg.cache_dtype)
         return decoding.CachedRows(
-            self.model,
-            self.decoder,
-            len(prompts),
-            self.pad,
-            self.end,
-            longest,
-            self._store,
-            getattr(torch, self.cfg.cache_dtype),
+            self.model, self.decoder, len(prompts), self.pad, self.end, longest, self._store, dtype
         )
 
     def _answer(self, state: decoding.Rows, logits: torch.Tensor) -> tuple[list, np.ndarray]:

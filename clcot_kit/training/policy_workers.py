@@ -1,12 +1,14 @@
 """Closed-loop play in several processes, each with its own copy of the policy (issue 12 §5).
 
 On this CPU the multi-turn policy is bound by many small operations (each decode step of the
-chain is a few dozen of them): a second torch thread in the same process gains little, a second
-process with its own batch nearly doubles the env-steps per second (benchmarks/training_speed.py
-measures both). `play` splits the episodes into interleaved shares (episode i to worker
-i mod n, so each worker sees every house), plays each share in a spawned process with
-`sim.agents.run_lockstep`, and puts the trajectories back in episode order. Each episode's
-actions are those one process gives: the policy acts on each row alone (tests/test_policy.py).
+chain is a few dozen of them), which split poorly across torch threads. A second process with its
+own batch gained 1.68-2.11x at batch 64, a second thread 1.55-1.67x (benchmarks/training_speed.py
+measures both), and each process also steps its own environments.
+
+`play` splits the episodes into interleaved shares (episode i to worker i mod n, so each worker
+sees every house), plays each share in a spawned process with `sim.agents.run_lockstep`, and
+puts the trajectories back in episode order. Each episode's actions are those one process
+gives: the policy acts on each row alone (tests/test_policy.py).
 
 A worker rebuilds the policy from its weights, tokenizer and settings (ChainPolicy.__reduce__),
 sets torch to one thread, and reports each finished episode on a queue, which the parent's
