@@ -317,7 +317,7 @@ def run_batched(
 
         workers = min(workers, len(episodes))
         return policy_workers.play(
-            make_env, policy, episodes, batch_size, keep_chains, progress, workers
+            make_env, policy, ChainSlots, episodes, batch_size, keep_chains, progress, workers
         )
     slots = ChainSlots(policy, keep_chains)
     trajectories = run_lockstep(make_env, slots, episodes, batch_size, progress, desc="policy")

@@ -27,22 +27,24 @@ from tqdm.auto import tqdm
 
 from clcot_kit.sim.agents import run_lockstep
 
-_WORKER: dict = {}  # in a worker process: its policy, env factory and progress queue
+_WORKER: dict = {}  # in a worker process: its policy, slot class, env factory, progress queue
 
 
 def play(
-    make_env: Callable, policy, episodes: list, batch_size: int, keep_chains: int,
+    make_env: Callable, policy, slots: type, episodes: list, batch_size: int, keep_chains: int,
     progress: bool, workers: int,
 ) -> tuple[list, list]:  # fmt: skip
     """`policy.run_batched`'s result (trajectories in episode order, the decisions of the first
-    `keep_chains` episodes) from `workers` processes; the policy's counts gain theirs."""
+    `keep_chains` episodes) from `workers` processes; the policy's counts gain theirs. `slots`
+    is the slot interface around the policy (policy.ChainSlots: given, not imported, so the two
+    modules do not import each other)."""
     context = mp.get_context("spawn")
     reports = context.Queue()
     shares = [list(range(w, len(episodes), workers)) for w in range(workers)]
     jobs = [([episodes[i] for i in share], batch_size, _kept(share, keep_chains))
             for share in shares]  # fmt: skip
     # an executor, not a Pool: a worker that dies raises BrokenProcessPool instead of hanging
-    with ProcessPoolExecutor(workers, context, _start, (policy, make_env, reports)) as pool:
+    with ProcessPoolExecutor(workers, context, _start, (policy, slots, make_env, reports)) as pool:
         pending = [pool.submit(_play_share, *job) for job in jobs]
         with tqdm(total=len(episodes), desc="policy", disable=not progress) as bar:
             while not all(p.done() for p in pending):
@@ -79,17 +81,15 @@ def _drain(reports, timeout: float) -> int:
         return done
 
 
-def _start(policy, make_env: Callable, reports) -> None:
+def _start(policy, slots: type, make_env: Callable, reports) -> None:
     torch.set_num_threads(1)  # n workers on n cores: more threads would fight (NOTES.md)
-    _WORKER.update(policy=policy, make_env=make_env, reports=reports)
+    _WORKER.update(policy=policy, slots=slots, make_env=make_env, reports=reports)
 
 
 def _play_share(episodes: list, batch_size: int, keep: int) -> tuple[list, dict, dict]:
-    from clcot_kit.training.policy import ChainSlots
-
     policy, reports = _WORKER["policy"], _WORKER["reports"]
     policy.counts.clear()
-    slots = ChainSlots(policy, keep)
+    slots = _WORKER["slots"](policy, keep)
     trajectories = run_lockstep(_WORKER["make_env"], slots, episodes, batch_size, progress=False,
                                 ended=lambda _: reports.put(1))  # fmt: skip
     return trajectories, slots.chains, dict(policy.counts)
