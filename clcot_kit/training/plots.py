@@ -60,7 +60,8 @@ def plot_behaviour(reports: dict[str, dict[str, float]]) -> Figure:
     left.set_xticks([j + 0.4 - width / 2 for j in range(len(shares))], list(shares), rotation=30,
                     fontsize=8)  # fmt: skip
     left.set_title("action shares in closed loop", fontsize=9)
-    left.legend(fontsize=8)
+    left.set_ylim(0, 1 + 0.12 * len(reports))  # room above a share of 1 for the legend's lines
+    left.legend(fontsize=8, loc="upper center")
     right.set_yticks([j + 0.4 - width / 2 for j in range(len(rest))], list(rest), fontsize=8)
     right.invert_yaxis()
     right.set_xlim(0, 1)
