@@ -216,10 +216,8 @@ class CachedRows(Rows):
         start = self.length - keys.shape[2]
         work_keys[layer][:, :, start : self.length] = keys
         work_values[layer][:, :, start : self.length] = values
-        keys, values = (
-            work_keys[layer][:, :, : self.length],
-            work_values[layer][:, :, : self.length],
-        )
+        keys = work_keys[layer][:, :, : self.length]
+        values = work_values[layer][:, :, : self.length]
         if self.upcast:  # the prefill: transformers' attention takes the queries' dtype only
             return keys.float(), values.float()
         return keys, values
@@ -254,7 +252,8 @@ class CachedRows(Rows):
             out = self.model.model(input_ids=ids, pixel_values=pixels, position_ids=positions,
                                    attention_mask={"full_attention": mask}, cache=self,
                                    use_cache=True)  # fmt: skip
-            logits, self.upcast = self.model.lm_head(out.last_hidden_state[:, -1]), False
+            self.upcast = False
+            logits = self.model.lm_head(out.last_hidden_state[:, -1])
         if self.rows is None:
             self.pos += new.sum(dim=1)
         else:
